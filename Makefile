@@ -1,0 +1,33 @@
+# lipanim — `make help` lists the targets. Everything runs inside .venv, made on first use.
+PYTHON ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed-stamp
+
+.PHONY: help install demo test lint bench clean
+
+help: ## list the targets
+	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-8s %s\n", $$1, $$2}'
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install --quiet --upgrade pip
+	$(BIN)/pip install --quiet -e '.[dev]'
+	touch $(STAMP)
+
+install: $(STAMP) ## create .venv and install lipanim with its test tools
+
+demo: $(STAMP) ## run the pipeline on the bundled sample into demo_out/
+	$(BIN)/lipanim demo --out demo_out
+
+test: $(STAMP) lint ## lint, then run every test
+	$(BIN)/pytest -q
+
+lint: $(STAMP) ## ruff over the code and tests
+	$(BIN)/ruff check lipanim tests bench
+
+bench: $(STAMP) ## benchmarks: prints and writes bench/out/results.md
+	$(BIN)/python bench/run.py
+
+clean: ## remove the venv and generated outputs
+	rm -rf $(VENV) demo_out bench/out .pytest_cache .ruff_cache

@@ -1,0 +1,27 @@
+"""Run every benchmark and write the tables to bench/out/results.md (and stdout)."""
+
+import platform
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import bench_interp  # noqa: E402
+
+
+def main() -> None:
+    started = time.perf_counter()
+    lines = [f"# lipanim benchmarks ({platform.processor() or platform.machine()}, "
+             f"Python {platform.python_version()})", ""]
+    lines += bench_interp.main()
+    lines += ["", f"Total benchmark time {time.perf_counter() - started:.1f} s."]
+    out = Path(__file__).resolve().parent / "out"
+    out.mkdir(exist_ok=True)
+    (out / "results.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+    print(f"\nwritten to {out / 'results.md'}", file=sys.stderr)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,3 @@
+from lipanim.cli import main
+
+main()
