@@ -7,7 +7,9 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+import bench_deform  # noqa: E402
 import bench_interp  # noqa: E402
+import bench_render  # noqa: E402
 
 
 def main() -> None:
@@ -15,6 +17,8 @@ def main() -> None:
     lines = [f"# lipanim benchmarks ({platform.processor() or platform.machine()}, "
              f"Python {platform.python_version()})", ""]
     lines += bench_interp.main()
+    lines += [""] + bench_deform.main()
+    lines += [""] + bench_render.main()
     lines += ["", f"Total benchmark time {time.perf_counter() - started:.1f} s."]
     out = Path(__file__).resolve().parent / "out"
     out.mkdir(exist_ok=True)

@@ -11,3 +11,27 @@ interp:  # Homotopy interpolation between keyframes (SPEC §3).
 
 muscle:  # Orbicularis-oris wireframe (SPEC §4).
   ring: linear  # points between markers: linear (the paper) or spline (closed periodic cubic)
+
+model:  # Face models (SPEC §5).
+  path: ''  # face mesh (.ply/.obj/.glb) used when --model is not given; empty: the bundled template (data/models/template.ply)
+  units: ''  # unit of the model's coordinates when --model-units is not given; empty: the sidecar's units, else m
+
+deform:  # Face mesh deformation by the markers (SPEC §5).
+  radius: 0.03  # geodesic distance (m) from the outer lip contour beyond which nothing moves; the falloff to 0 starts at half of it
+  weights: harmonic  # harmonic (bounded, never overshoots) or biharmonic (smoother, can overshoot near close markers)
+  follow_rings: true  # surface paths between neighbouring markers follow the muscle ring (muscle.ring); false: only the 16 marker vertices are constrained
+
+render:  # Preview rendering (`lipanim render`): offscreen GL, H.264 MP4.
+  width: 640  # width of each panel (px, even)
+  height: 480  # height of each panel (px, even)
+  fps: 0.0  # output frame rate (frames/s); 0 = the animation's own
+  msaa: 4  # multisample anti-aliasing samples per pixel (0 = off)
+  view: mouth  # what the camera frames: mouth (the markers, else the face) or face
+  margin: 1.6  # framed region's width and height as a multiple of its points' extent
+  fov_deg: 20.0  # vertical field of view of the camera (degrees)
+  skin: '#deab8f'  # colour of the face mesh (sRGB hex)
+  background: '#26262b'  # background colour (sRGB hex)
+  light: 3.0  # key light intensity (from above the camera)
+  ambient: 0.35  # ambient light intensity (>= 0)
+  crf: 18  # H.264 quality: 0 lossless … 51 worst (libx264 crf)
+  preset: medium  # libx264 speed preset (slower = smaller file)

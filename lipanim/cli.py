@@ -118,6 +118,89 @@ def interp_command(config, keys_path, out_path, fps, blend_n, mode, velocity, de
     )
 
 
+def model_options(f):
+    """--model, --markers and --model-units, for every command that takes a face model."""
+    f = click.option("--model-units", "model_units",
+                     type=click.Choice(("m", "cm", "mm", "um")),
+                     help="Unit of the model's coordinates (default: the sidecar's, else m).")(f)
+    f = click.option("--markers", "markers_path", type=click.Path(dir_okay=False),
+                     help="Marker sidecar (default: NAME.markers.json beside the model).")(f)
+    return f
+
+
+@cli.group("model")
+def model_group():
+    """Face models: inspect a mesh and its marker binding."""
+
+
+@command(model_group, "info")
+@click.argument("mesh_path", metavar="MESH", type=click.Path(dir_okay=False))
+@model_options
+@click.option("--json", "as_json", is_flag=True, help="Print JSON instead of text.")
+def model_info_command(config, mesh_path, markers_path, model_units, as_json):
+    """Vertices, faces, units, bounds, open or sealed mouth, markers and their snap distances."""
+    from lipanim.files import dumps_json
+    from lipanim.rigging import model_summary, resolve_model, summary_text
+
+    summary = model_summary(resolve_model(config, mesh_path, markers_path, model_units))
+    click.echo(dumps_json(summary) if as_json else summary_text(summary), nl=not as_json)
+
+
+@command(cli, "bind")
+@click.option("--model", "mesh_path", type=click.Path(dir_okay=False),
+              help="Face mesh (default: model.path, else the bundled template).")
+@model_options
+@click.option("-o", "--out", "out_path", type=click.Path(dir_okay=False),
+              help="Rig file (default: MODEL.rig.npz beside the model).")
+def bind_command(config, mesh_path, markers_path, model_units, out_path):
+    """Bind a face model to its markers (SPEC §5); reuses an up-to-date rig file."""
+    from lipanim.rigging import resolve_model, rig_for
+
+    model = resolve_model(config, mesh_path, markers_path, model_units)
+    out = Path(out_path) if out_path else model.path.with_suffix(".rig.npz")
+    rig = rig_for(model, config, cache=out)
+    log.info("rig: %d moving vertices, lips %s -> %s", len(rig.moving),
+             "sealed" if rig.sealed else "open", out)
+
+
+@command(cli, "render")
+@click.argument("anim_path", metavar="ANIM", type=click.Path(dir_okay=False))
+@click.option("-o", "--out", "out_path", type=click.Path(dir_okay=False),
+              help="Output MP4 (H.264, yuv420p).")
+@click.option("--video", "video_path", type=click.Path(dir_okay=False),
+              help="Source video: side-by-side layout video | model | synthesised.")
+@click.option("--tracks", "tracks_path", type=click.Path(dir_okay=False),
+              help="tracks.json whose markers are drawn on the video (needs --video).")
+@click.option("--png", "png_path", type=click.Path(dir_okay=False),
+              help="Also (or only, without -o) write one frame as a PNG.")
+@click.option("--frame", type=click.IntRange(min=0), default=0, show_default=True,
+              help="Output frame for --png.")
+@click.option("--width", type=int, help="Panel width in px, even (default: render.width).")
+@click.option("--height", type=int, help="Panel height in px, even (default: render.height).")
+@click.option("--fps", type=float, help="Output frame rate (default: the animation's own).")
+def render_command(config, anim_path, out_path, video_path, tracks_path, png_path, frame,
+                   width, height, fps):
+    """Render an animation (NPZ) to an MP4 preview and/or a PNG still."""
+    from lipanim.animation import load_animation
+    from lipanim.formats import load_tracks
+    from lipanim.preview import write_preview
+
+    started = time.perf_counter()
+    cfg = override(config.render, width=width, height=height, fps=fps)
+    if out_path is None and png_path is None:
+        raise InputError("nothing to write: give -o OUT.mp4, --png STILL.png or both")
+    anim = load_animation(anim_path)
+    tracks = load_tracks(tracks_path) if tracks_path else None
+    count = write_preview(
+        anim, cfg, out=Path(out_path) if out_path else None,
+        png=Path(png_path) if png_path else None, frame=frame,
+        video_path=Path(video_path) if video_path else None, tracks=tracks,
+        ring=config.muscle.ring, progress=log.isEnabledFor(logging.INFO),
+    )
+    log.info("%d frames of %d vertices rendered in %.2f s -> %s", count, anim.points.shape[1],
+             time.perf_counter() - started, ", ".join(p for p in (out_path, png_path) if p))
+
+
 @command(cli, "demo")
 @click.option("--out", "out_dir", default="demo_out", show_default=True,
               type=click.Path(file_okay=False), help="Folder for the demo's outputs.")

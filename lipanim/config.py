@@ -58,11 +58,69 @@ class MuscleConfig:
 
 
 @dataclass(frozen=True)
+class ModelConfig:
+    """Face models (SPEC §5)."""
+
+    path: str = _setting(
+        "", "face mesh (.ply/.obj/.glb) used when --model is not given; empty: the bundled "
+        "template (data/models/template.ply)")
+    units: str = _setting(
+        "", "unit of the model's coordinates when --model-units is not given; empty: the "
+        "sidecar's units, else m", choices=("", "m", "cm", "mm", "um"))
+
+
+@dataclass(frozen=True)
+class DeformConfig:
+    """Face mesh deformation by the markers (SPEC §5)."""
+
+    radius: float = _setting(
+        0.03, "geodesic distance (m) from the outer lip contour beyond which nothing moves; "
+        "the falloff to 0 starts at half of it", above=0)
+    weights: str = _setting(
+        "harmonic", "harmonic (bounded, never overshoots) or biharmonic (smoother, can "
+        "overshoot near close markers)", choices=("harmonic", "biharmonic"))
+    follow_rings: bool = _setting(
+        True, "surface paths between neighbouring markers follow the muscle ring "
+        "(muscle.ring); false: only the 16 marker vertices are constrained")
+
+
+@dataclass(frozen=True)
+class RenderConfig:
+    """Preview rendering (`lipanim render`): offscreen GL, H.264 MP4."""
+
+    width: int = _setting(640, "width of each panel (px, even)", above=0)
+    height: int = _setting(480, "height of each panel (px, even)", above=0)
+    fps: float = _setting(0.0, "output frame rate (frames/s); 0 = the animation's own")
+    msaa: int = _setting(4, "multisample anti-aliasing samples per pixel (0 = off)", above=-1)
+    view: str = _setting(
+        "mouth", "what the camera frames: mouth (the markers, else the face) or face",
+        choices=("mouth", "face"),
+    )
+    margin: float = _setting(
+        1.6, "framed region's width and height as a multiple of its points' extent", above=0
+    )
+    fov_deg: float = _setting(20.0, "vertical field of view of the camera (degrees)", above=0)
+    skin: str = _setting("#deab8f", "colour of the face mesh (sRGB hex)")
+    background: str = _setting("#26262b", "background colour (sRGB hex)")
+    light: float = _setting(3.0, "key light intensity (from above the camera)", above=0)
+    ambient: float = _setting(0.35, "ambient light intensity (>= 0)")
+    crf: int = _setting(18, "H.264 quality: 0 lossless … 51 worst (libx264 crf)", above=-1)
+    preset: str = _setting(
+        "medium", "libx264 speed preset (slower = smaller file)",
+        choices=("ultrafast", "superfast", "veryfast", "faster", "fast", "medium", "slow",
+                 "slower", "veryslow"),
+    )
+
+
+@dataclass(frozen=True)
 class Config:
     """Every tunable of lipanim, by stage."""
 
     interp: InterpConfig = field(default_factory=InterpConfig)
     muscle: MuscleConfig = field(default_factory=MuscleConfig)
+    model: ModelConfig = field(default_factory=ModelConfig)
+    deform: DeformConfig = field(default_factory=DeformConfig)
+    render: RenderConfig = field(default_factory=RenderConfig)
 
 
 def load_config(path: str | Path | None = None) -> Config:

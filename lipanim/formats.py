@@ -190,3 +190,59 @@ def traj_json(traj: Trajectory) -> str:
             "points": traj.points.tolist(),
         }
     )
+
+
+TRACKS_FORMAT = "lipanim.tracks"
+
+
+@dataclass(frozen=True)
+class Tracks:
+    """Tracked markers in a video: ``fps``, ``image_size`` (w, h) px, ``times`` (N,) s,
+    ``points`` (N, 16, 2) px with NaN where lost, ``confidence`` (N, 16) in [0, 1]."""
+
+    video: str
+    fps: float
+    image_size: tuple[int, int]
+    times: np.ndarray
+    points: np.ndarray
+    confidence: np.ndarray
+
+
+def load_tracks(path: str | Path) -> Tracks:
+    """Read and validate a ``tracks.json`` file (SPEC §6)."""
+    data = read_json(path)
+    _header(path, data, TRACKS_FORMAT)
+    fps = _number(path, _require(path, data, "fps", "file"), "fps")
+    if fps <= 0:
+        raise in_file(path, f"fps must be > 0, got {fps}")
+    size = _require(path, data, "image_size", "file")
+    if (not isinstance(size, list) or len(size) != 2
+            or not all(isinstance(v, int) and not isinstance(v, bool) and v > 0 for v in size)):
+        raise in_file(path, f"image_size must be [width, height] in pixels, got {_short(size)}")
+    records = _require(path, data, "frames", "file")
+    if not isinstance(records, list):
+        raise in_file(path, "frames must be a list")
+    times, points, confidence = [], [], []
+    for i, record in enumerate(records):
+        where = f"frame {i}"
+        if not isinstance(record, dict):
+            raise in_file(path, f"{where}: expected an object with t, points, confidence")
+        times.append(_number(path, _require(path, record, "t", where), f"{where} t"))
+        raw = _require(path, record, "points", where)
+        if not isinstance(raw, list) or len(raw) != N_MARKERS:
+            raise in_file(path, f"{where}: points must be a list of {N_MARKERS} [x, y] or null")
+        row = np.full((N_MARKERS, 2), np.nan)
+        for j, p in enumerate(raw):
+            if p is not None:
+                row[j] = _points(path, p, (2,), where, f"points[{j}]")
+        points.append(row)
+        conf = record.get("confidence", [1.0] * N_MARKERS)
+        confidence.append(_points(path, conf, (N_MARKERS,), where, "confidence"))
+    t = np.array(times)
+    if not (np.diff(t) > 0).all():
+        raise in_file(path, "frame times must strictly increase")
+    return Tracks(
+        video=str(data.get("video", "")), fps=fps, image_size=(size[0], size[1]), times=t,
+        points=np.stack(points) if points else np.zeros((0, N_MARKERS, 2)),
+        confidence=np.stack(confidence) if confidence else np.zeros((0, N_MARKERS)),
+    )

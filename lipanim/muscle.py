@@ -19,19 +19,20 @@ N_NODES = N_LAYERS * RING_SIZE  # 160
 LAYER_FRACTIONS = np.array([0.0, 1.0 / 3.0, 2.0 / 3.0, 1.0])  # from outer (0) to inner (1)
 
 
-def ring_map(ring: str = "linear") -> np.ndarray:
-    """(40, 8) weights: ring points as combinations of one contour's 8 markers.
+def ring_weights(u: np.ndarray, ring: str = "linear") -> np.ndarray:
+    """(N, 8) weights of the points at contour parameters ``u`` (N,) on one contour's loop.
 
-    "linear": the paper's straight segments. "spline": a closed periodic cubic spline through
-    the markers with uniform parameter spacing (C², still linear in the markers).
+    Marker j sits at u = j (cyclic, period 8). "linear": the paper's straight segments.
+    "spline": a closed periodic cubic spline through the markers with uniform parameter
+    spacing (C², still linear in the markers).
     """
-    u = np.arange(RING_SIZE) / POINTS_PER_GAP  # contour parameter, marker j at u = j
+    u = np.mod(np.asarray(u, dtype=np.float64), N_PER_CONTOUR)
     if ring == "linear":
-        j = np.floor(u).astype(int)
+        j = np.minimum(np.floor(u).astype(int), N_PER_CONTOUR - 1)
         frac = u - j
-        weights = np.zeros((RING_SIZE, N_PER_CONTOUR))
-        rows = np.arange(RING_SIZE)
-        weights[rows, j % N_PER_CONTOUR] += 1.0 - frac
+        weights = np.zeros((len(u), N_PER_CONTOUR))
+        rows = np.arange(len(u))
+        weights[rows, j] += 1.0 - frac
         weights[rows, (j + 1) % N_PER_CONTOUR] += frac
         return weights
     if ring == "spline":
@@ -40,6 +41,11 @@ def ring_map(ring: str = "linear") -> np.ndarray:
         basis = np.vstack([basis, basis[:1]])  # periodic: last sample repeats the first
         return CubicSpline(knots, basis, bc_type="periodic")(u)
     raise ValueError(f"unknown ring option {ring!r} (known: {', '.join(RINGS)})")
+
+
+def ring_map(ring: str = "linear") -> np.ndarray:
+    """(40, 8) weights: the 40 ring points (u = 0, 1/5, … 39/5) from one contour's markers."""
+    return ring_weights(np.arange(RING_SIZE) / POINTS_PER_GAP, ring)
 
 
 def node_map(*, ring: str = "linear") -> np.ndarray:
