@@ -131,9 +131,10 @@ def bind(
     cut_graph = edge_graph(cut_vertices, cut_faces)
 
     handle_ids, handle_rows = [cut_markers], [np.eye(N_MARKERS)]
-    outer_path = contour_paths(cut_graph, cut_markers[:8])
+    outer_path = contour_paths(cut_graph, cut_vertices, cut_markers[:8])
     if follow_rings:
-        for contour, offset in ((outer_path, 0), (contour_paths(cut_graph, cut_markers[8:]), 8)):
+        inner_path = contour_paths(cut_graph, cut_vertices, cut_markers[8:])
+        for contour, offset in ((outer_path, 0), (inner_path, 8)):
             ids, u = contour
             rows = np.zeros((len(ids), N_MARKERS))
             rows[:, offset:offset + 8] = muscle.ring_weights(u, ring)
@@ -367,7 +368,7 @@ def split_vertices(faces, sides, n_vertices) -> tuple[np.ndarray, np.ndarray]:
     return cut, np.concatenate([np.arange(n_vertices), split])
 
 
-def contour_paths(graph, contour_vertices) -> tuple[np.ndarray, np.ndarray]:
+def contour_paths(graph, vertices, contour_vertices) -> tuple[np.ndarray, np.ndarray]:
     """Surface paths round one closed contour of 8 marker vertices.
 
     Returns the vertex ids on the paths (markers included) and their contour parameter u
@@ -376,7 +377,8 @@ def contour_paths(graph, contour_vertices) -> tuple[np.ndarray, np.ndarray]:
     ids, params = [], []
     for j in range(8):
         a, b = int(contour_vertices[j]), int(contour_vertices[(j + 1) % 8])
-        path = _shortest_path(graph, a, b)
+        path = _shortest_path(graph, a, b, limit=4.0 * np.linalg.norm(
+            vertices[a] - vertices[b]) + 1e-3)
         steps = np.asarray(graph[path[:-1], path[1:]]).ravel()
         arc = np.concatenate([[0.0], np.cumsum(steps)])
         ids.append(path[:-1])
@@ -384,8 +386,10 @@ def contour_paths(graph, contour_vertices) -> tuple[np.ndarray, np.ndarray]:
     return np.concatenate(ids), np.concatenate(params)
 
 
-def _shortest_path(graph, a: int, b: int) -> np.ndarray:
-    _, predecessors = dijkstra(graph, indices=a, return_predecessors=True)
+def _shortest_path(graph, a: int, b: int, *, limit: float = np.inf) -> np.ndarray:
+    _, predecessors = dijkstra(graph, indices=a, return_predecessors=True, limit=limit)
+    if predecessors[b] < 0 and a != b and np.isfinite(limit):  # a long way round: search all
+        _, predecessors = dijkstra(graph, indices=a, return_predecessors=True)
     if predecessors[b] < 0 and a != b:
         raise ValueError(f"markers on vertices {a} and {b} are not connected on the surface")
     path = [b]

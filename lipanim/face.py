@@ -228,8 +228,8 @@ def same_lip_vertices(vertices, faces, ids, points, *, reach: float) -> np.ndarr
         partner = vertices[ids[j]]
         candidates = np.flatnonzero(np.linalg.norm(vertices - points[8 + j], axis=1) <= reach)
         candidates = np.union1d(candidates, [ids[8 + j]])
-        along = dijkstra(graph, indices=int(ids[j]), limit=0.2)[candidates]
         straight = np.linalg.norm(vertices[candidates] - partner, axis=1)
+        along = dijkstra(graph, indices=int(ids[j]), limit=2 * straight.max() + 0.002)[candidates]
         same_sheet = along <= 1.5 * straight + 0.001
         if same_sheet[candidates == ids[8 + j]].all() or not same_sheet.any():
             continue

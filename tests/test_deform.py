@@ -123,7 +123,7 @@ def test_falloff_is_smooth_at_the_radius(template):
     rig = deform.bind(v, f, ids)
     total = np.asarray(rig.matrix().sum(axis=1)).ravel()  # response to moving every marker
     graph = edge_graph(v, f)
-    outer_path, _ = deform.contour_paths(graph, ids[:8])
+    outer_path, _ = deform.contour_paths(graph, v, ids[:8])
     d = geodesic_distance(v, f, graph, outer_path, limit=0.06)
     near = np.isfinite(d[f]).all(axis=1)
     f = f[near]
