@@ -3,6 +3,7 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
+NODE_STAMP := node_modules/.installed-stamp
 
 .PHONY: help install demo test lint bench clean
 
@@ -15,12 +16,16 @@ $(STAMP): pyproject.toml
 	$(BIN)/pip install --quiet -e '.[dev]'
 	touch $(STAMP)
 
-install: $(STAMP) ## create .venv and install lipanim with its test tools
+$(NODE_STAMP): package.json package-lock.json
+	npm ci --no-audit --no-fund --loglevel=error
+	touch $(NODE_STAMP)
+
+install: $(STAMP) $(NODE_STAMP) ## create .venv, install lipanim, its test tools and the glTF validator
 
 demo: $(STAMP) ## run the pipeline on the bundled sample into demo_out/
 	$(BIN)/lipanim demo --out demo_out
 
-test: $(STAMP) lint ## lint, then run every test
+test: $(STAMP) $(NODE_STAMP) lint ## lint, then run every test
 	$(BIN)/pytest -q
 
 lint: $(STAMP) ## ruff over the code and tests
@@ -30,4 +35,4 @@ bench: $(STAMP) ## benchmarks: prints and writes bench/out/results.md
 	$(BIN)/python bench/run.py
 
 clean: ## remove the venv and generated outputs
-	rm -rf $(VENV) demo_out bench/out .pytest_cache .ruff_cache
+	rm -rf $(VENV) node_modules demo_out bench/out .pytest_cache .ruff_cache

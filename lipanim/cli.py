@@ -118,6 +118,41 @@ def interp_command(config, keys_path, out_path, fps, blend_n, mode, velocity, de
     )
 
 
+@command(cli, "track")
+@click.argument("video_path", metavar="VIDEO", type=click.Path(dir_okay=False))
+@click.option("-o", "--out", "out_path", required=True, type=click.Path(dir_okay=False),
+              help="Output tracks.json (SPEC §6).")
+def track_command(config, video_path, out_path):
+    """Track the 16 lip markers in a video (tracks.json: 2D points, null where lost)."""
+    from lipanim.formats import tracks_json
+    from lipanim.track import summary_text, track_video
+
+    started = time.perf_counter()
+    tracks = track_video(video_path, config.track, progress=log.isEnabledFor(logging.INFO))
+    write_atomic(out_path, tracks_json(tracks))
+    log.info("%s in %.2f s -> %s", summary_text(tracks.points, tracks.confidence),
+             time.perf_counter() - started, out_path)
+
+
+@command(cli, "eval")
+@click.argument("tracks_path", metavar="TRACKS.json", type=click.Path(dir_okay=False))
+@click.option("--truth", "truth_path", required=True, type=click.Path(dir_okay=False),
+              help="truth.json of a synthetic session (2D points and visibility).")
+@click.option("--json", "as_json", is_flag=True, help="Print JSON instead of text.")
+def eval_command(config, tracks_path, truth_path, as_json):
+    """Tracking accuracy against ground truth: RMSE per marker, swaps, detections."""
+    from lipanim.evaluate import align, evaluate, load_truth_2d, report_text
+    from lipanim.files import dumps_json
+    from lipanim.formats import load_tracks
+
+    tracks, truth = load_tracks(tracks_path), load_truth_2d(truth_path)
+    a, b = align(tracks.times, truth.times, tracks.fps)
+    if len(a) == 0:
+        raise in_file(truth_path, f"no frame time in common with {tracks_path}")
+    result = evaluate(tracks.points[a], truth.points[b], truth.visible[b])
+    click.echo(dumps_json(result) if as_json else report_text(result), nl=False)
+
+
 def model_options(f):
     """--model, --markers and --model-units, for every command that takes a face model."""
     f = click.option("--model-units", "model_units",
@@ -199,6 +234,40 @@ def render_command(config, anim_path, out_path, video_path, tracks_path, png_pat
     )
     log.info("%d frames of %d vertices rendered in %.2f s -> %s", count, anim.points.shape[1],
              time.perf_counter() - started, ", ".join(p for p in (out_path, png_path) if p))
+
+
+@command(cli, "animate")
+@click.argument("input_path", metavar="INPUT", type=click.Path(dir_okay=False))
+@click.option("--model", "mesh_path", type=click.Path(dir_okay=False),
+              help="Face mesh (default: model.path, else the bundled template).")
+@model_options
+@click.option("--out", "outputs", multiple=True, required=True,
+              type=click.Path(dir_okay=False),
+              help="Point cache: .usd/.usda/.usdc, .glb or .npz; may be given more than once.")
+@click.option("--camera", "camera_path", type=click.Path(dir_okay=False),
+              help="camera.json with the intrinsics (default: image size + animate.fov_deg).")
+@click.option("--fps", type=float, help="Output frame rate (default: animate.fps).")
+@click.option("--key-rate", type=float, help="Keyframes/s from tracks (default: 8).")
+@click.option("--blend-n", type=float, help="Blending parameter n > -1.")
+@click.option("--mode", type=click.Choice(interp.MODES), help="Interpolation frame.")
+@click.option("--relative", is_flag=True,
+              help="keys.json only: apply the keys' motion from their first key to the "
+                   "model's rest markers (for keys made on another face).")
+@click.option("--rig", "rig_path", type=click.Path(dir_okay=False),
+              help="Rig cache to reuse or write (see lipanim bind).")
+def animate_command(config, input_path, mesh_path, markers_path, model_units, outputs,
+                    camera_path, fps, key_rate, blend_n, mode, relative, rig_path):
+    """Tracks or keys to 3D lip animation on a face model (USD / glTF / NPZ point caches)."""
+    from dataclasses import replace
+
+    from lipanim.pipeline import animate_file
+    from lipanim.rigging import resolve_model
+
+    config = replace(config, animate=override(config.animate, fps=fps, key_rate=key_rate),
+                     interp=override(config.interp, blend_n=blend_n, mode=mode))
+    model = resolve_model(config, mesh_path, markers_path, model_units)
+    animate_file(input_path, model, config, list(outputs), camera_path=camera_path,
+                 relative=relative, rig_path=rig_path)
 
 
 @command(cli, "demo")

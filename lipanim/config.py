@@ -21,6 +21,36 @@ def _setting(default, help: str, choices: tuple | None = None, above=None):
 
 
 @dataclass(frozen=True)
+class TrackConfig:
+    """Marker tracking in video (`lipanim track`, SPEC §1 step 1)."""
+
+    marker_colour: str = _setting(
+        "green", "colour of the stickers (the centre of the hue range)",
+        choices=("green", "blue", "red", "yellow", "cyan", "magenta"))
+    hue_tolerance: float = _setting(
+        35.0, "half-width of the sticker hue range (degrees of 360)", above=0)
+    min_saturation: float = _setting(0.4, "least HSV saturation of a sticker pixel (0 … 1)")
+    min_value: float = _setting(0.15, "least HSV value (brightness) of a sticker pixel (0 … 1)")
+    min_area: float = _setting(6.0, "smallest sticker blob (px², full resolution)", above=0)
+    max_area: float = _setting(5000.0, "largest sticker blob (px², full resolution)", above=0)
+    start_frames: int = _setting(
+        30, "frames searched from the start for one showing all 16 markers (to label them)",
+        above=0)
+    gate: float = _setting(
+        0.6, "assignment gate: largest jump from the prediction, as a fraction of the median "
+        "nearest-marker distance at labelling", above=0)
+    min_area_ratio: float = _setting(
+        0.5, "a blob below this fraction of its marker's usual area (partly hidden), or above "
+        "its inverse (merged), is reported lost", above=0)
+    stride: int = _setting(
+        0, "blob detection on every n-th pixel (centres are then refined at full "
+        "resolution); 0 = 2 for stickers of radius >= 3.5 px, else 1", above=-1)
+    smooth: int = _setting(
+        0, "centred Savitzky-Golay smoothing window (frames, degree 2; no lag); 0 = off",
+        above=-1)
+
+
+@dataclass(frozen=True)
 class InterpConfig:
     """Homotopy interpolation between keyframes (SPEC §3)."""
 
@@ -85,6 +115,17 @@ class DeformConfig:
 
 
 @dataclass(frozen=True)
+class AnimateConfig:
+    """`lipanim animate`: keyframes, output rate, camera (SPEC §1 steps 2–6)."""
+
+    fps: float = _setting(30.0, "output frame rate of the point caches (frames/s)", above=0)
+    key_rate: float = _setting(
+        8.0, "keyframes per second sampled from tracks (the paper's 8)", above=0)
+    fov_deg: float = _setting(
+        40.0, "horizontal field of view (degrees) assumed when no --camera is given", above=0)
+
+
+@dataclass(frozen=True)
 class RenderConfig:
     """Preview rendering (`lipanim render`): offscreen GL, H.264 MP4."""
 
@@ -116,10 +157,12 @@ class RenderConfig:
 class Config:
     """Every tunable of lipanim, by stage."""
 
+    track: TrackConfig = field(default_factory=TrackConfig)
     interp: InterpConfig = field(default_factory=InterpConfig)
     muscle: MuscleConfig = field(default_factory=MuscleConfig)
     model: ModelConfig = field(default_factory=ModelConfig)
     deform: DeformConfig = field(default_factory=DeformConfig)
+    animate: AnimateConfig = field(default_factory=AnimateConfig)
     render: RenderConfig = field(default_factory=RenderConfig)
 
 

@@ -249,10 +249,13 @@ def load_model(
     ``units``: the model's unit; default the sidecar's ``units``, else metres.
     """
     mesh_path = Path(mesh_path)
-    markers_path = Path(markers_path) if markers_path else default_markers_path(mesh_path)
-    if not markers_path.exists():
-        raise in_file(
-            mesh_path, f"no marker sidecar {markers_path.name} beside it; pass --markers FILE")
+    if not mesh_path.is_file():
+        raise in_file(mesh_path, "no such file")
+    if markers_path is None:
+        markers_path = default_markers_path(mesh_path)
+        if not markers_path.exists():
+            raise in_file(mesh_path, f"no marker sidecar {markers_path.name} beside it; "
+                                     "pass --markers FILE")
     sidecar = read_sidecar(markers_path)
     units = units or sidecar["units"] or "m"
     vertices, faces = load_mesh(mesh_path, units=units)

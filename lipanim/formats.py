@@ -246,3 +246,67 @@ def load_tracks(path: str | Path) -> Tracks:
         points=np.stack(points) if points else np.zeros((0, N_MARKERS, 2)),
         confidence=np.stack(confidence) if confidence else np.zeros((0, N_MARKERS)),
     )
+
+
+def tracks_json(tracks: Tracks) -> str:
+    """The text of a ``tracks.json`` file; a lost (NaN) point is written as null."""
+    records = []
+    for t, points, confidence in zip(tracks.times, tracks.points, tracks.confidence,
+                                     strict=True):
+        records.append({
+            "t": float(t),
+            "points": [[round(float(v), 4) for v in p] if np.isfinite(p).all() else None
+                       for p in points],
+            "confidence": [round(float(c), 4) for c in confidence],
+        })
+    return dumps_json({
+        "format": TRACKS_FORMAT, "version": VERSION, "video": tracks.video,
+        "fps": float(tracks.fps), "image_size": [int(v) for v in tracks.image_size],
+        "markers": list(MARKER_NAMES), "frames": records,
+    })
+
+
+CAMERA_FORMAT = "lipanim.camera"
+
+
+@dataclass(frozen=True)
+class CameraFile:
+    """A calibrated camera (OpenCV convention, model space → camera): ``image_size`` (w, h)
+    px, ``K`` (3, 3), ``dist`` (k,), ``R`` (3, 3), ``t`` (3,) m."""
+
+    image_size: tuple[int, int]
+    K: np.ndarray
+    dist: np.ndarray
+    R: np.ndarray
+    t: np.ndarray
+
+
+def load_camera(path: str | Path) -> CameraFile:
+    """Read and validate a ``camera.json`` file."""
+    data = read_json(path)
+    if not isinstance(data, dict) or data.get("format") != CAMERA_FORMAT:
+        raise in_file(path, f"format must be {CAMERA_FORMAT!r}")
+    if data.get("version") != VERSION:
+        raise in_file(path, f"version {data.get('version')!r} is not supported (expected 1)")
+    size = _require(path, data, "image_size", "file")
+    if (not isinstance(size, list) or len(size) != 2
+            or not all(isinstance(v, int) and not isinstance(v, bool) and v > 0 for v in size)):
+        raise in_file(path, f"image_size must be [width, height] in pixels, got {_short(size)}")
+    K = _points(path, _require(path, data, "K", "file"), (3, 3), "file", "K")
+    if not (K[0, 0] > 0 and K[1, 1] > 0):
+        raise in_file(path, "K must have positive focal lengths")
+    dist = np.array(data.get("dist", []), dtype=np.float64).ravel()
+    if dist.size not in (0, 4, 5, 8, 12, 14) or not np.isfinite(dist).all():
+        raise in_file(path, "dist must be 0, 4, 5, 8, 12 or 14 OpenCV coefficients")
+    R = _points(path, data.get("R", np.eye(3).tolist()), (3, 3), "file", "R")
+    t = _points(path, data.get("t", [0.0, 0.0, 0.0]), (3,), "file", "t")
+    return CameraFile(image_size=(size[0], size[1]), K=K, dist=dist, R=R, t=t)
+
+
+def camera_json(camera: CameraFile) -> str:
+    """The text of a ``camera.json`` file."""
+    return dumps_json({
+        "format": CAMERA_FORMAT, "version": VERSION, "image_size": list(camera.image_size),
+        "K": np.asarray(camera.K).tolist(), "dist": np.asarray(camera.dist).tolist(),
+        "R": np.asarray(camera.R).tolist(), "t": np.asarray(camera.t).tolist(),
+    })

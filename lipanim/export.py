@@ -1,0 +1,267 @@
+"""Point caches of an animated face: USD, glTF binary (.glb) and NPZ (SPEC §6).
+
+Every exporter takes an ``Animation`` of arrays and returns what to write; ``write`` picks
+the exporter by extension and writes atomically. Arrays (metres, model space, SPEC §2):
+``points`` (T, V, 3) float32, ``times`` (T,) s, ``faces`` (F, 3), ``markers`` (T, 16, 3),
+``nodes`` (T, 160, 3). The glTF exporter also needs the linear basis of the deformation:
+``rest`` (V, 3), ``rest_markers`` (16, 3) and ``moving`` (M,) / ``weights`` (M, 16) of the rig.
+"""
+
+import io
+import json
+import os
+import struct
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from lipanim.errors import in_file
+
+SUFFIXES = (".usd", ".usda", ".usdc", ".glb", ".npz")
+
+
+@dataclass(frozen=True)
+class PointCache:
+    """An animated face: arrays as in the module docstring; ``fps`` the output frame rate."""
+
+    fps: float
+    times: np.ndarray
+    points: np.ndarray
+    faces: np.ndarray
+    markers: np.ndarray
+    nodes: np.ndarray
+    quads: np.ndarray
+    rest: np.ndarray
+    rest_markers: np.ndarray
+    moving: np.ndarray
+    weights: np.ndarray
+
+
+def check_suffix(path) -> str:
+    """The lower-case extension of ``path`` if lipanim can write it, else an InputError."""
+    suffix = Path(path).suffix.lower()
+    if suffix not in SUFFIXES:
+        raise in_file(path, f"unknown output type {suffix or '(none)'!r} "
+                            f"(known: {', '.join(SUFFIXES)})")
+    return suffix
+
+
+def write(path, cache: PointCache) -> Path:
+    """Write ``cache`` to ``path`` (type by extension), atomically."""
+    path = Path(path)
+    suffix = check_suffix(path)
+    folder = path.parent if str(path.parent) else Path(".")
+    if not folder.is_dir():
+        raise in_file(path, f"output folder {folder} does not exist")
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=suffix, dir=folder)
+    os.close(fd)
+    try:
+        if suffix == ".npz":
+            Path(tmp).write_bytes(npz_bytes(cache))
+        elif suffix == ".glb":
+            Path(tmp).write_bytes(glb_bytes(cache))
+        else:
+            usd_stage(cache, tmp).GetRootLayer().Save()
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+# --- NPZ --------------------------------------------------------------------------------------
+
+
+def npz_bytes(cache: PointCache) -> bytes:
+    """points (T, V, 3) float32, times (T,), faces (F, 3), markers (T, 16, 3), nodes."""
+    buffer = io.BytesIO()
+    np.savez(buffer, points=cache.points.astype(np.float32), times=cache.times,
+             faces=cache.faces.astype(np.int32), markers=cache.markers, nodes=cache.nodes,
+             quads=cache.quads.astype(np.int32), rest=cache.rest, fps=np.array(cache.fps))
+    return buffer.getvalue()
+
+
+# --- USD --------------------------------------------------------------------------------------
+
+
+def usd_stage(cache: PointCache, path):
+    """A USD stage at ``path`` (format by extension; .usd is crate) holding the point cache.
+
+    /Face (defaultPrim, Xform) with Mesh (points float3[] and extent per frame at time codes
+    0, 1, …), Markers (UsdGeomPoints) and Muscle (quad mesh of the 160 nodes), both also per
+    frame. timeCodesPerSecond = framesPerSecond = fps; upAxis Y; metersPerUnit 1.
+    """
+    from pxr import Gf, Sdf, Usd, UsdGeom, Vt
+
+    layer = Sdf.Layer.CreateNew(str(path))
+    stage = Usd.Stage.Open(layer)
+    frames = len(cache.times)
+    stage.SetStartTimeCode(0)
+    stage.SetEndTimeCode(max(frames - 1, 0))
+    stage.SetTimeCodesPerSecond(cache.fps)
+    stage.SetFramesPerSecond(cache.fps)
+    UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.y)
+    UsdGeom.SetStageMetersPerUnit(stage, 1.0)
+    root = UsdGeom.Xform.Define(stage, "/Face")
+    stage.SetDefaultPrim(root.GetPrim())
+
+    def mesh(name, faces, per_frame):
+        prim = UsdGeom.Mesh.Define(stage, f"/Face/{name}")
+        prim.CreateSubdivisionSchemeAttr(UsdGeom.Tokens.none)
+        prim.CreateFaceVertexCountsAttr(Vt.IntArray.FromNumpy(
+            np.full(len(faces), faces.shape[1], dtype=np.int32)))
+        prim.CreateFaceVertexIndicesAttr(Vt.IntArray.FromNumpy(
+            faces.astype(np.int32).ravel()))
+        _time_sampled(prim, per_frame, Vt, Gf)
+        return prim
+
+    mesh("Mesh", cache.faces, cache.points)
+    mesh("Muscle", cache.quads, cache.nodes)
+    points = UsdGeom.Points.Define(stage, "/Face/Markers")
+    size = float(np.linalg.norm(np.ptp(cache.rest_markers, axis=0)))
+    points.CreateWidthsAttr(Vt.FloatArray([0.02 * size] * cache.markers.shape[1]))
+    _time_sampled(points, cache.markers, Vt, Gf)
+    return stage
+
+
+def _time_sampled(prim, per_frame, Vt, Gf) -> None:
+    """points (float3[]) and extent at integer time codes 0 … T−1 (written as one batch of
+    layer edits, which is several times faster than attribute by attribute)."""
+    from pxr import Sdf
+
+    points_path = prim.CreatePointsAttr().GetPath()
+    extent_path = prim.CreateExtentAttr().GetPath()
+    layer = prim.GetPrim().GetStage().GetRootLayer()
+    data = np.ascontiguousarray(per_frame, dtype=np.float32)
+    bounds = np.stack([data.min(axis=1), data.max(axis=1)], axis=1)  # (T, 2, 3)
+    with Sdf.ChangeBlock():
+        for i in range(len(data)):
+            layer.SetTimeSample(points_path, float(i), Vt.Vec3fArray.FromNumpy(data[i]))
+            layer.SetTimeSample(extent_path, float(i), Vt.Vec3fArray.FromNumpy(bounds[i]))
+
+
+# --- glTF binary ------------------------------------------------------------------------------
+
+
+def morph_basis(cache: PointCache):
+    """Morph targets and weights reproducing the motion exactly, every weight in [0, 1].
+
+    The deformation is linear: displacement = Σ_j Σ_a W[:, j] · d_ja(t) e_a, with d the
+    marker displacement (T, 16, 3). Each (j, a) with motion gets a + target
+    (W[:, j] e_a · s_ja) and, if d goes negative, a − target, with s_ja = max_t |d_ja|:
+    weights max(±d, 0)/s lie in [0, 1] (Blender clamps shape keys to [0, 1]). At most 96.
+
+    Returns (targets list of (ids (K,), values (K, 3) float32), weights (T, n) float32).
+    """
+    d = cache.markers - cache.rest_markers  # (T, 16, 3)
+    targets, columns = [], []
+    for j in range(d.shape[1]):
+        column = cache.weights[:, j]
+        ids = cache.moving[column != 0]
+        if len(ids) == 0:
+            continue
+        for a in range(3):
+            scale = float(np.abs(d[:, j, a]).max())
+            if scale == 0.0:
+                continue
+            for sign in (1.0, -1.0):
+                w = np.maximum(sign * d[:, j, a], 0.0) / scale
+                if not w.any():
+                    continue
+                values = np.zeros((len(ids), 3), np.float32)
+                values[:, a] = sign * scale * column[column != 0]
+                targets.append((ids.astype(np.uint32), values))
+                columns.append(w)
+    weights = np.stack(columns, axis=1).astype(np.float32) if columns else np.zeros(
+        (len(cache.times), 0), np.float32)
+    return targets, weights
+
+
+class _Buffer:
+    """Binary chunk with 4-byte aligned buffer views."""
+
+    def __init__(self):
+        self.data = bytearray()
+        self.views = []
+
+    def view(self, array: np.ndarray, target: int | None = None) -> int:
+        while len(self.data) % 4:
+            self.data += b"\0"
+        raw = np.ascontiguousarray(array).tobytes()
+        view = {"buffer": 0, "byteOffset": len(self.data), "byteLength": len(raw)}
+        if target is not None:
+            view["target"] = target
+        self.views.append(view)
+        self.data += raw
+        return len(self.views) - 1
+
+
+def glb_bytes(cache: PointCache) -> bytes:
+    """A .glb: the mesh (rest positions), ≤ 96 sparse morph targets, one weights animation."""
+    targets, weights = morph_basis(cache)
+    buffer, accessors = _Buffer(), []
+
+    def accessor(array, kind, component, *, target=None, sparse=None, count=None):
+        entry = {"componentType": component, "type": kind}
+        if sparse is None:
+            entry["bufferView"] = buffer.view(array, target)
+            entry["count"] = len(array)
+        else:
+            entry["count"] = count
+            entry["sparse"] = sparse
+        if array is not None and kind in ("VEC3", "SCALAR"):
+            values = array.reshape(len(array), -1)
+            low, high = values.min(axis=0), values.max(axis=0)
+            if sparse is not None and count > len(array):  # untouched elements are 0
+                low, high = np.minimum(low, 0), np.maximum(high, 0)
+            entry["min"], entry["max"] = low.tolist(), high.tolist()
+        accessors.append(entry)
+        return len(accessors) - 1
+
+    rest = cache.rest.astype(np.float32)
+    position = accessor(rest, "VEC3", 5126, target=34962)
+    index_type = 5125 if len(rest) > 65535 else 5123
+    indices = cache.faces.astype(np.uint32 if index_type == 5125 else np.uint16).ravel()
+    index = accessor(indices, "SCALAR", index_type, target=34963)
+    primitive_targets = []
+    for ids, values in targets:
+        small = ids.astype(np.uint16) if len(rest) <= 65535 else ids
+        sparse = {"count": len(ids),
+                  "indices": {"bufferView": buffer.view(small),
+                              "componentType": 5123 if small.dtype == np.uint16 else 5125},
+                  "values": {"bufferView": buffer.view(values)}}
+        primitive_targets.append({"POSITION": accessor(values, "VEC3", 5126, sparse=sparse,
+                                                       count=len(rest))})
+    times = (cache.times - cache.times[0]).astype(np.float32)
+    primitive = {"attributes": {"POSITION": position}, "indices": index, "mode": 4}
+    mesh = {"name": "Face", "primitives": [primitive]}
+    gltf = {
+        "asset": {"version": "2.0", "generator": "lipanim"},
+        "scene": 0, "scenes": [{"nodes": [0]}],
+        "nodes": [{"name": "Face", "mesh": 0}],
+        "meshes": [mesh],
+    }
+    if primitive_targets:
+        primitive["targets"] = primitive_targets
+        mesh["weights"] = [0.0] * len(primitive_targets)
+        mesh["extras"] = {"targetNames": [f"target_{i}" for i in range(len(targets))]}
+        time_accessor = accessor(times, "SCALAR", 5126)
+        weight_accessor = accessor(weights.ravel(), "SCALAR", 5126)
+        gltf["animations"] = [{
+            "name": "lips",
+            "samplers": [{"input": time_accessor, "output": weight_accessor,
+                          "interpolation": "LINEAR"}],
+            "channels": [{"sampler": 0, "target": {"node": 0, "path": "weights"}}],
+        }]
+    while len(buffer.data) % 4:
+        buffer.data += b"\0"
+    gltf.update({"buffers": [{"byteLength": len(buffer.data)}], "bufferViews": buffer.views,
+                 "accessors": accessors})
+    text = json.dumps(gltf, separators=(",", ":")).encode()
+    text += b" " * (-len(text) % 4)
+    body = (struct.pack("<II", len(text), 0x4E4F534A) + text
+            + struct.pack("<II", len(buffer.data), 0x004E4942) + bytes(buffer.data))
+    return struct.pack("<III", 0x46546C67, 2, 12 + len(body)) + body

@@ -1,0 +1,115 @@
+"""From tracked 2D markers to 3D markers on the face model (SPEC §1 step 2).
+
+Camera model: OpenCV pinhole, ``K`` (3, 3), distortion ``dist`` (k,), pose ``R`` (3, 3),
+``t`` (3,) mapping model space (m) to camera space (x right, y down, z forward). Image points
+in pixels with the top-left pixel's centre at (0, 0) (SPEC §2).
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from lipanim.markers import N_MARKERS
+
+
+@dataclass(frozen=True)
+class Pose:
+    """A calibrated camera: ``K``, ``dist``, ``R``, ``t`` and the RMS reprojection error (px)
+    of the markers it was fitted to, at frame ``frame``."""
+
+    K: np.ndarray
+    dist: np.ndarray
+    R: np.ndarray
+    t: np.ndarray
+    rms: float
+    frame: int
+
+    @property
+    def centre(self) -> np.ndarray:
+        """Camera centre (3,) in model space, m."""
+        return -self.R.T @ self.t
+
+
+def intrinsics_from_fov(image_size: tuple[int, int], fov_deg: float) -> np.ndarray:
+    """K (3, 3) for a centred pinhole with horizontal field of view ``fov_deg``."""
+    width, height = image_size
+    focal = 0.5 * width / np.tan(0.5 * np.radians(fov_deg))
+    return np.array([[focal, 0.0, (width - 1) / 2], [0.0, focal, (height - 1) / 2],
+                     [0.0, 0.0, 1.0]])
+
+
+def rest_frame(points2d: np.ndarray) -> int:
+    """Index of the first frame (T, 16, 2) with all 16 markers; ValueError if there is none."""
+    complete = np.flatnonzero(np.isfinite(points2d).all(axis=(1, 2)))
+    if len(complete) == 0:
+        raise ValueError("no frame has all 16 markers, so the camera cannot be calibrated")
+    return int(complete[0])
+
+
+def calibrate(points2d: np.ndarray, rest_markers: np.ndarray, K: np.ndarray,
+              dist: np.ndarray | None = None) -> Pose:
+    """Camera pose from the rest frame: solvePnP between the first complete frame's markers
+    (T, 16, 2) px and the model's rest markers (16, 3) m."""
+    import cv2
+
+    dist = np.zeros(5) if dist is None else np.asarray(dist, dtype=np.float64)
+    frame = rest_frame(points2d)
+    image = points2d[frame].astype(np.float64)
+    ok, rvec, tvec = cv2.solvePnP(rest_markers, image, K, dist, flags=cv2.SOLVEPNP_SQPNP)
+    if not ok:
+        raise ValueError("solvePnP found no camera pose for the rest frame")
+    ok, rvec, tvec = cv2.solvePnP(rest_markers, image, K, dist, rvec, tvec,
+                                  useExtrinsicGuess=True, flags=cv2.SOLVEPNP_ITERATIVE)
+    projected, _ = cv2.projectPoints(rest_markers, rvec, tvec, K, dist)
+    rms = float(np.sqrt(np.mean(np.sum((projected[:, 0] - image) ** 2, axis=1))))
+    R, _ = cv2.Rodrigues(rvec)
+    return Pose(K=K, dist=dist, R=R, t=tvec.ravel(), rms=rms, frame=frame)
+
+
+def lift(points2d: np.ndarray, pose: Pose, rest_markers: np.ndarray,
+         normals: np.ndarray) -> np.ndarray:
+    """3D markers (T, 16, 3) m: each pixel's ray cut with its marker's rest tangent plane.
+
+    ``points2d`` (T, 16, 2) px, NaN where lost (stays NaN); ``normals`` (16, 3) unit surface
+    normals at the rest markers.
+    """
+    import cv2
+
+    frames = len(points2d)
+    flat = points2d.reshape(-1, 1, 2).astype(np.float64)
+    valid = np.isfinite(flat[:, 0]).all(axis=1)
+    rays = np.full((len(flat), 3), np.nan)
+    if valid.any():
+        normalised = cv2.undistortPoints(flat[valid], pose.K, pose.dist)[:, 0]
+        camera_rays = np.hstack([normalised, np.ones((len(normalised), 1))])
+        rays[valid] = camera_rays @ pose.R  # to model space: R^T d
+    rays = rays.reshape(frames, N_MARKERS, 3)
+    centre = pose.centre
+    along = np.einsum("mi,mi->m", rest_markers - centre, normals) / np.einsum(
+        "tmi,mi->tm", rays, normals)
+    return centre + along[..., None] * rays
+
+
+def fill_gaps(times: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Lost samples (NaN) filled per marker by linear interpolation in time, ends held.
+
+    ``points`` (T, M, D); a marker never seen stays NaN.
+    """
+    out = points.copy()
+    for m in range(points.shape[1]):
+        seen = np.isfinite(points[:, m]).all(axis=1)
+        if seen.all() or not seen.any():
+            continue
+        for d in range(points.shape[2]):
+            out[:, m, d] = np.interp(times, times[seen], points[seen, m, d])
+    return out
+
+
+def key_frames(times: np.ndarray, key_rate: float) -> np.ndarray:
+    """Indices (K,) of the frames nearest to t0 + k / key_rate, plus the last frame."""
+    count = int(np.floor((times[-1] - times[0]) * key_rate + 1e-9)) + 1
+    ideal = times[0] + np.arange(count) / key_rate
+    right = np.clip(np.searchsorted(times, ideal), 1, max(len(times) - 1, 1))
+    left = right - 1
+    nearest = np.where(np.abs(times[left] - ideal) <= np.abs(times[right] - ideal), left, right)
+    return np.unique(np.append(nearest, len(times) - 1))

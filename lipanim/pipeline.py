@@ -1,0 +1,79 @@
+"""Stage functions at the edge: load inputs, call the pure stages, write outputs, report.
+
+Commands (cli.py) and the demo call these; the math lives in the stage modules.
+"""
+
+import logging
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from lipanim import animate, export
+from lipanim.config import Config
+from lipanim.errors import InputError, in_file
+from lipanim.face import FaceModel
+from lipanim.files import read_json
+from lipanim.formats import load_camera, load_keys, load_tracks
+from lipanim.lift import intrinsics_from_fov
+from lipanim.rigging import rig_for
+
+log = logging.getLogger("lipanim")
+
+
+@dataclass(frozen=True)
+class AnimateResult:
+    """What `animate` made: the point cache, the motion it came from, the written paths."""
+
+    cache: export.PointCache
+    motion: animate.Motion
+    outputs: list[Path]
+
+
+def animate_file(input_path, model: FaceModel, config: Config, outputs: list, *,
+                 camera_path=None, relative: bool = False, rig_path=None) -> AnimateResult:
+    """tracks.json or keys.json → point caches at every path in ``outputs``."""
+    started = time.perf_counter()
+    if not outputs:
+        raise InputError("give at least one --out FILE (.usd, .usda, .usdc, .glb or .npz)")
+    for out in outputs:
+        export.check_suffix(out)
+        if not Path(out).parent.is_dir() and str(Path(out).parent):
+            raise in_file(out, f"output folder {Path(out).parent} does not exist")
+    kind = _input_kind(input_path)
+    cfg = config.animate
+    try:
+        if kind == "lipanim.keys":
+            motion = animate.motion_from_keys(load_keys(input_path), model, config,
+                                              relative=relative)
+        else:
+            tracks = load_tracks(input_path)
+            if camera_path:
+                camera = load_camera(camera_path)
+                if camera.image_size != tracks.image_size:
+                    raise in_file(camera_path, f"image size {camera.image_size} differs from "
+                                               f"the tracks' {tracks.image_size}")
+                K, dist = camera.K, camera.dist
+            else:
+                K, dist = intrinsics_from_fov(tracks.image_size, cfg.fov_deg), None
+            motion = animate.motion_from_tracks(tracks, model, config, K=K, dist=dist,
+                                                key_rate=cfg.key_rate)
+            log.info("camera calibrated on frame %d: reprojection error %.3f px",
+                     motion.pose.frame, motion.pose.rms)
+        times, markers = animate.interpolate_motion(motion, config, cfg.fps)
+    except ValueError as e:
+        raise in_file(input_path, str(e)) from None
+    rig = rig_for(model, config, cache=Path(rig_path) if rig_path else None)
+    cache = animate.point_cache(model, rig, times, markers, config, cfg.fps)
+    written = [export.write(out, cache) for out in outputs]
+    log.info("%d keys -> %d frames at %g fps on %s in %.2f s -> %s", len(motion.key_t),
+             len(times), cfg.fps, model.path.name, time.perf_counter() - started,
+             ", ".join(str(p) for p in written))
+    return AnimateResult(cache=cache, motion=motion, outputs=written)
+
+
+def _input_kind(path) -> str:
+    data = read_json(path)
+    kind = data.get("format") if isinstance(data, dict) else None
+    if kind not in ("lipanim.keys", "lipanim.tracks"):
+        raise in_file(path, f"format is {kind!r}; animate reads lipanim.tracks or lipanim.keys")
+    return kind
