@@ -6,7 +6,9 @@ frame is kept as a key; the other frames are reconstructed by each method and co
 taken from (the truth stays clean). Speed: 16 markers × 10 min at 120 fps output.
 """
 
+import json
 import time
+from pathlib import Path
 
 import numpy as np
 from scipy.interpolate import CubicSpline
@@ -51,6 +53,32 @@ def _methods():
             yield f"homotopy {mode}, {scheme}", homotopy(scheme, mode)
     for n in (-0.5, 1.0):
         yield f"homotopy paper, dense, n = {n:g}", homotopy("dense", "paper", n)
+
+
+REAL = Path(__file__).resolve().parent / "data" / "carphone_lips.json"
+
+
+def real_motion():
+    """(t (T,), points (T, 16, 3) m) of MediaPipe's lip landmarks on the carphone video,
+    scaled so that the mean mouth width (outer corners) is 50 mm."""
+    data = json.loads(REAL.read_text())
+    width, height = data["image_size"]
+    x = np.array(data["frames"], dtype=np.float64) * np.array([width, height, width])
+    scale = 0.05 / np.linalg.norm(x[:, 4] - x[:, 0], axis=1).mean()
+    return np.arange(len(x)) / data["fps"], x * scale
+
+
+def real_table() -> list[str]:
+    t, x = real_motion()
+    keys = np.arange(0, len(t), KEEP_EVERY)
+    between = np.setdiff1d(np.arange(keys[-1] + 1), keys)
+    rows = ["| method | mean mm | max mm |", "|---|---|---|"]
+    for name, method in _methods():
+        if "n = " in name or "ring" in name:
+            continue
+        e = np.linalg.norm(method(t[keys], x[keys], t[between], t, x) - x[between], axis=-1)
+        rows.append(f"| {name} | {e.mean() * 1000:.3f} | {e.max() * 1000:.2f} |")
+    return rows
 
 
 def error_table() -> list[str]:
@@ -108,6 +136,11 @@ def main() -> list[str]:
              f"{len(SEEDS)} sessions × {DURATION:g} s; noisy = {NOISE * 1000:g} mm tracking noise.",
              ""]
     lines += error_table()
+    lines += ["", "## Interpolation error on real lip motion", "",
+              "MediaPipe Face Landmarker's 16 lip landmarks (SPEC's MediaPipe marker set) on",
+              "the real carphone video (120 frames, 29.97 fps; bench/extract_real_lips.py),",
+              "scaled to a 50 mm mouth; keys every 4th frame, error on the frames between.", ""]
+    lines += real_table()
     lines += ["", "## Interpolation speed", ""]
     lines += speed_table()
     return lines
