@@ -146,3 +146,45 @@ def test_bind_writes_a_rig_and_reuses_it_while_nothing_changed(run, tmp_path):
     config.write_text("deform:\n  radius: 0.02\n")
     third = run("bind", "--model", MODELS / "mediapipe.ply", "-o", out, "--config", config)
     assert "another mesh or settings" in third.stderr and "bound mediapipe.ply" in third.stderr
+
+
+def test_glb_models_keep_vertex_order(tmp_path):
+    model = load_model(MODELS / "mediapipe.ply")
+    path = tmp_path / "face.glb"
+    path.write_bytes(trimesh.Trimesh(model.vertices, model.faces, process=False)
+                     .export(file_type="glb"))
+    vertices, faces = load_mesh(path)
+    np.testing.assert_allclose(vertices, model.vertices, atol=1e-7)
+    np.testing.assert_array_equal(faces, model.faces)
+
+
+def test_a_scan_like_model_binds(tmp_path):
+    """Textured OBJ in millimetres, noisy, lips welded shut, markers as points: the kind of
+    real scan users bring."""
+    from lipanim import deform
+
+    from .meshes import lip_vertices, weld_mouth
+
+    template = load_model(MODELS / "template.ply")
+    rng = np.random.default_rng(5)
+    faces = weld_mouth(template.vertices, template.faces, template.marker_vertices)
+    vertices = (template.vertices + rng.normal(scale=1e-4, size=template.vertices.shape)) * 1000
+    uv = rng.uniform(size=(len(faces) * 3, 2))  # per-corner UVs: every vertex on a UV seam
+    lines = [f"v {x:.5f} {y:.5f} {z:.5f}" for x, y, z in vertices]
+    lines += [f"vt {u:.4f} {v:.4f}" for u, v in uv]
+    lines += [f"f {a + 1}/{3 * i + 1} {b + 1}/{3 * i + 2} {c + 1}/{3 * i + 3}"
+              for i, (a, b, c) in enumerate(faces)]
+    (tmp_path / "scan.obj").write_text("\n".join(lines) + "\n")
+    points = vertices[template.marker_vertices] + rng.normal(scale=0.2, size=(16, 3))
+    (tmp_path / "scan.markers.json").write_text(json.dumps(
+        {"format": "lipanim.markers", "version": 1, "markers": list(MARKER_NAMES),
+         "units": "mm", "points": points.tolist()}))
+    model = load_model(tmp_path / "scan.obj")
+    assert len(model.vertices) == 53349 and model.snap_distances.max() < 0.002
+    rig = deform.bind(model.vertices, model.faces, model.marker_vertices)
+    assert rig.sealed
+    upper, lower = lip_vertices(model.vertices, template.faces, model.marker_vertices)
+    weights = rig.matrix().toarray()
+    assert np.abs(weights[lower][:, deform.UPPER_MARKERS]).max() <= 0.05
+    assert np.abs(weights[upper][:, deform.LOWER_MARKERS]).max() <= 0.05
+    np.testing.assert_array_equal(weights[model.marker_vertices], np.eye(16))
