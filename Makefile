@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
 NODE_STAMP := node_modules/.installed-stamp
 
-.PHONY: help install demo test lint bench clean
+.PHONY: help install demo test lint bench regress clean
 
 help: ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-8s %s\n", $$1, $$2}'
@@ -34,5 +34,8 @@ lint: $(STAMP) ## ruff over the code and tests
 bench: $(STAMP) ## benchmarks: prints and writes bench/out/results.md
 	$(BIN)/python bench/run.py
 
+regress: $(STAMP) ## every sample session through the pipeline, errors vs thresholds
+	$(BIN)/lipanim regress --out regress_out
+
 clean: ## remove the venv and generated outputs
-	rm -rf $(VENV) node_modules demo_out bench/out .pytest_cache .ruff_cache
+	rm -rf $(VENV) node_modules demo_out regress_out bench/out .pytest_cache .ruff_cache

@@ -270,17 +270,97 @@ def animate_command(config, input_path, mesh_path, markers_path, model_units, ou
                  relative=relative, rig_path=rig_path)
 
 
+@command(cli, "synth")
+@click.option("--out", "out_dir", required=True, type=click.Path(),
+              help="Session folder to write (created if missing; its parent must exist).")
+@click.option("--duration", type=float, help="Length in s (default: synth.duration).")
+@click.option("--seed", type=int, help="Random seed (default: synth.seed).")
+@click.option("--fps", type=float, help="Frame rate (default: synth.fps).")
+@click.option("--width", type=int, help="Image width in px, even (default: synth.width).")
+@click.option("--height", type=int, help="Image height in px, even (default: synth.height).")
+@click.option("--rate", type=float, help="Speaking rate in syllables/s (default: synth.rate).")
+@click.option("--fast/--no-fast", default=None, help="Fast speech (rate × 1.8).")
+@click.option("--extreme/--no-extreme", default=None, help="Mix in extreme mouth shapes.")
+@click.option("--noise/--no-noise", default=None, help="Sensor noise (synth.noise_sigma).")
+@click.option("--blur/--no-blur", default=None, help="Motion blur (synth.blur_shutter).")
+@click.option("--flicker/--no-flicker", default=None, help="Lighting flicker.")
+@click.option("--occlusion/--no-occlusion", default=None,
+              help="A finger and a microphone cross the mouth (synth.occluders times).")
+@click.option("--model", "mesh_path", type=click.Path(dir_okay=False),
+              help="Face mesh (default: model.path, else the bundled template).")
+@model_options
+def synth_command(config, out_dir, mesh_path, markers_path, model_units, **settings):
+    """Make a synthetic helmet-camera session with ground truth (SPEC §8) in a folder."""
+    from dataclasses import replace
+
+    from lipanim.capture import synthesize
+    from lipanim.rigging import resolve_model
+
+    started = time.perf_counter()
+    config = replace(config, synth=override(config.synth, **settings),
+                     model=override(config.model, path=mesh_path, units=model_units))
+    model = resolve_model(config, markers=markers_path)
+    count = synthesize(Path(out_dir), config, model, progress=log.isEnabledFor(logging.INFO))
+    elapsed = time.perf_counter() - started
+    log.info("%d frames (%dx%d, %g fps) in %.1f s (%.1f frames/s) -> %s", count,
+             config.synth.width, config.synth.height, config.synth.fps, elapsed,
+             count / elapsed, out_dir)
+
+
 @command(cli, "demo")
 @click.option("--out", "out_dir", default="demo_out", show_default=True,
               type=click.Path(file_okay=False), help="Folder for the demo's outputs.")
-def demo_command(config, out_dir):
-    """Run the pipeline on the bundled sample and report each stage's error."""
-    from lipanim.demo import run_demo
+@click.option("--session", "session_dir", type=click.Path(file_okay=False),
+              help="Capture session to run (default: data/sample_sessions/clean).")
+@click.option("--no-preview", is_flag=True, help="Skip rendering preview.mp4.")
+def demo_command(config, out_dir, session_dir, no_preview):
+    """The main job on the bundled clean session: track, animate to USD and GLB, render the
+    side-by-side preview; prints each output and each stage's error against the truth."""
+    from lipanim.rigging import DATA, resolve_model
+    from lipanim.session import Session
+    from lipanim.sessions import report_lines, run_session
 
     started = time.perf_counter()
-    lines = run_demo(Path(out_dir), config)
-    click.echo("\n".join(lines))
-    log.info("demo done in %.2f s -> %s", time.perf_counter() - started, out_dir)
+    session = Session(session_dir or DATA / "sample_sessions" / "clean")
+    report = run_session(session, Path(out_dir), resolve_model(config), config,
+                         preview=not no_preview)
+    click.echo("\n".join(report_lines(report)))
+    log.info("demo done in %.1f s -> %s", time.perf_counter() - started, out_dir)
+
+
+@command(cli, "regress")
+@click.option("--sessions", "sessions_dir", type=click.Path(file_okay=False),
+              help="Folder of capture sessions (default: data/sample_sessions).")
+@click.option("--thresholds", "thresholds_path", type=click.Path(dir_okay=False),
+              help="Limits per session and metric (default: SESSIONS/thresholds.yaml).")
+@click.option("--out", "out_dir", default="regress_out", show_default=True,
+              type=click.Path(file_okay=False), help="Folder for outputs and the table.")
+def regress_command(config, sessions_dir, thresholds_path, out_dir):
+    """Every session through the whole pipeline; a table of errors against the thresholds;
+    exit code 1 on a regression."""
+    from lipanim.files import write_atomic
+    from lipanim.rigging import DATA, resolve_model
+    from lipanim.session import Session
+    from lipanim.sessions import check, load_thresholds, report_lines, run_session
+
+    folder = Path(sessions_dir) if sessions_dir else DATA / "sample_sessions"
+    limits = load_thresholds(Path(thresholds_path) if thresholds_path
+                             else folder / "thresholds.yaml")
+    model = resolve_model(config)
+    rows, failed = ["| session | metric | value | limit | |", "|---|---|---|---|---|"], 0
+    for name in sorted(limits):
+        report = run_session(Session(folder / name), Path(out_dir) / name, model, config,
+                             outputs=("lips.npz",), preview=False)
+        log.info("\n".join(report_lines(report)))
+        for metric, value, limit, ok in check(report, limits[name]):
+            failed += not ok
+            shown = "n/a" if value is None else f"{value:.4g}"
+            rows.append(f"| {name} | {metric} | {shown} | {limit:g} | "
+                        f"{'ok' if ok else 'REGRESSION'} |")
+    click.echo("\n".join(rows))
+    write_atomic(Path(out_dir) / "regress.md", "\n".join(rows) + "\n")
+    if failed:
+        raise click.exceptions.Exit(1)
 
 
 @command(cli, "config")

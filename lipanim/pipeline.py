@@ -8,7 +8,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from lipanim import animate, export
+from lipanim import animate, deform, export
 from lipanim.config import Config
 from lipanim.errors import InputError, in_file
 from lipanim.face import FaceModel
@@ -22,10 +22,12 @@ log = logging.getLogger("lipanim")
 
 @dataclass(frozen=True)
 class AnimateResult:
-    """What `animate` made: the point cache, the motion it came from, the written paths."""
+    """What `animate` made: the point cache, the motion it came from, the rig that deformed
+    the model, the written paths."""
 
     cache: export.PointCache
     motion: animate.Motion
+    rig: deform.Rig
     outputs: list[Path]
 
 
@@ -68,7 +70,7 @@ def animate_file(input_path, model: FaceModel, config: Config, outputs: list, *,
     log.info("%d keys -> %d frames at %g fps on %s in %.2f s -> %s", len(motion.key_t),
              len(times), cfg.fps, model.path.name, time.perf_counter() - started,
              ", ".join(str(p) for p in written))
-    return AnimateResult(cache=cache, motion=motion, outputs=written)
+    return AnimateResult(cache=cache, motion=motion, rig=rig, outputs=written)
 
 
 def _input_kind(path) -> str:
