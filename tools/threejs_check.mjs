@@ -25,7 +25,10 @@ const frames = reference.length / (vertices * 3);
 const clip = gltf.animations[0];
 const times = clip.tracks[0].times;
 const mixer = new THREE.AnimationMixer(gltf.scene);
-mixer.clipAction(clip).play();
+const action = mixer.clipAction(clip);
+action.setLoop(THREE.LoopOnce);
+action.clampWhenFinished = true;
+action.play();
 let worst = 0;
 for (let f = 0; f < frames; f++) {
   mixer.setTime(times[f]);
