@@ -51,17 +51,17 @@ def motion_from_tracks(tracks: Tracks, model: FaceModel, config: Config, *,
                        key_rate: float) -> Motion:
     """Calibrate the camera on the rest frame, lift every frame, sample keys at ``key_rate``
     with dense velocities from the lifted frames."""
-    import trimesh
-
     if len(tracks.times) < 2:
         raise ValueError("needs at least 2 tracked frames")
     pose = lift.calibrate(tracks.points, model.rest_markers, K, dist)
-    normals = trimesh.Trimesh(model.vertices, model.faces, process=False).vertex_normals[
-        model.marker_vertices]
-    lifted = lift.lift(tracks.points, pose, model.rest_markers, normals)
+    lifted = lift.lift(tracks.points, pose, model.rest_markers)
     lifted[:pose.frame] = np.nan  # before the rest frame nothing is calibrated
     times = tracks.times
-    filled = lift.fill_gaps(times, lifted)
+    # a marker hidden at the rest frame (inner markers behind closed lips) is at rest there
+    anchored = lifted.copy()
+    missing = ~np.isfinite(anchored[pose.frame]).all(axis=1)
+    anchored[pose.frame, missing] = model.rest_markers[missing]
+    filled = lift.fill_gaps(times, anchored)
     start = pose.frame
     index = start + lift.key_frames(times[start:], key_rate)
     cfg = config.interp
