@@ -147,6 +147,10 @@ def bind(
 
     distance = geodesic_distance(cut_vertices, cut_faces, cut_graph, outer_path[0],
                                  limit=2 * radius)
+    # the lips and the mouth's inside (within the outer contour) move wholly: the radius and
+    # its falloff reach outwards only
+    inside = _inside_contour(cut_graph, outer_path[0], cut_markers[8:])
+    distance[inside] = 0.0
     zero = (distance >= radius) & ~np.isin(np.arange(len(cut_vertices)), ids)
     fixed = np.concatenate([ids, np.flatnonzero(zero)])
     values = np.vstack([rows, np.zeros((zero.sum(), N_MARKERS))])
@@ -222,6 +226,22 @@ def _proper_faces(vertices, faces) -> np.ndarray:
     repeated = (faces[:, 0] == faces[:, 1]) | (faces[:, 1] == faces[:, 2]) | (
         faces[:, 0] == faces[:, 2])
     return faces[~repeated & (area > 1e-14 * scale)]
+
+
+def _inside_contour(graph, contour, inner_markers) -> np.ndarray:
+    """(V,) bool: vertices enclosed by the closed vertex path ``contour`` on the side of the
+    inner markers (the lips and the inside of the mouth), path vertices excluded."""
+    from scipy.sparse.csgraph import connected_components
+
+    keep = np.ones(graph.shape[0], bool)
+    keep[contour] = False
+    cut = sp.diags(keep.astype(float)) @ graph @ sp.diags(keep.astype(float))
+    _, piece = connected_components(cut, directed=False)
+    pieces = np.unique(piece[inner_markers[keep[inner_markers]]])
+    inside = np.isin(piece, pieces) & keep
+    if inside.sum() > 0.5 * keep.sum():  # the contour did not close off the mouth
+        return np.zeros(graph.shape[0], bool)
+    return inside
 
 
 def _markers_on_split_mesh(marker_vertices, source, n_vertices, cut_faces, sides):
