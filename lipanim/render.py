@@ -292,6 +292,7 @@ class MeshRenderer:
         self._normals = VertexNormals(self._faces, self.n_vertices, dtype=np.float32)
         self._vertex_data = np.zeros((self.n_vertices, _FLOATS_PER_VERTEX), dtype=np.float32)
         self._point_sets: list[_PointSet] = []
+        self._overlays: list[_Overlay] = []
 
         self._platform = _egl_platform(camera.width, camera.height)
         try:
@@ -324,8 +325,12 @@ class MeshRenderer:
 
     # -- per frame --
 
-    def render(self, vertices: np.ndarray | None = None) -> np.ndarray:
-        """The image (H, W, 3) uint8 with the mesh at ``vertices`` (V, 3) m (None: as last)."""
+    def render(self, vertices: np.ndarray | None = None, *, depth: bool = False):
+        """The image (H, W, 3) uint8 with the mesh at ``vertices`` (V, 3) m (None: as last).
+
+        With ``depth``, returns (image, depth (H, W) float32 m): each pixel's camera depth
+        z_c (OpenCV camera z) of the nearest surface drawn there, 0 where nothing is.
+        """
         self._platform.make_current()
         try:
             if vertices is not None:
@@ -338,9 +343,13 @@ class MeshRenderer:
                 _overwrite(self._primitive._buffers[0], self._vertex_data)
             for points in self._point_sets:
                 points.upload()
-            color, _ = self._renderer.render(self._scene, RenderFlags.OFFSCREEN)
+            for overlay in self._overlays:
+                overlay.upload()
+            color, z = self._renderer.render(self._scene, RenderFlags.OFFSCREEN)
         finally:
             self._platform.make_uncurrent()  # a no-op on EGL: each call makes its own current
+        if depth:
+            return np.ascontiguousarray(color), np.ascontiguousarray(z, dtype=np.float32)
         return np.ascontiguousarray(color)
 
     def add_points(self, points: np.ndarray, *, radius: float, color) -> int:
@@ -375,6 +384,37 @@ class MeshRenderer:
     def set_points(self, handle: int, points: np.ndarray) -> None:
         """Move the spheres of point set ``handle`` to ``points`` (N, 3) m (NaN: hidden)."""
         self._point_sets[handle].set(np.asarray(points, dtype=np.float64))
+
+    def add_mesh(self, faces: np.ndarray, vertices: np.ndarray, *, color, emissive: float = 0.0,
+                 double_sided: bool = True) -> int:
+        """Add another moving triangle mesh (e.g. marker stickers, an occluder); returns a
+        handle for :meth:`set_mesh`. ``faces`` (F, 3) int, counter-clockwise from its front;
+        ``vertices`` (N, 3) m; ``color`` sRGB in [0, 1]; ``emissive`` the fraction of it
+        that glows regardless of light; one-sided meshes are culled from behind."""
+        overlay = _Overlay(np.asarray(faces), np.asarray(vertices, dtype=np.float64))
+        material = pyrender.MetallicRoughnessMaterial(
+            baseColorFactor=[*srgb_to_linear(color), 1.0], metallicFactor=0.0,
+            roughnessFactor=0.6, emissiveFactor=emissive * srgb_to_linear(color),
+            doubleSided=double_sided,
+        )
+        overlay.primitive = pyrender.Primitive(
+            positions=overlay.data[:, :3].copy(), normals=overlay.data[:, 3:].copy(),
+            indices=overlay.faces, material=material,
+        )
+        overlay.mesh = pyrender.Mesh([overlay.primitive])
+        self._platform.make_current()
+        try:
+            self._scene.add(overlay.mesh)
+            self._upload()
+        finally:
+            self._platform.make_uncurrent()
+        self._overlays.append(overlay)
+        return len(self._overlays) - 1
+
+    def set_mesh(self, handle: int, vertices: np.ndarray | None) -> None:
+        """Move mesh ``handle`` (from :meth:`add_mesh`) to ``vertices`` (N, 3) m; None hides it
+        until the next call with vertices."""
+        self._overlays[handle].set(vertices)
 
     # -- lifetime --
 
@@ -428,6 +468,42 @@ class _PointSet:
             # pyrender stores the model matrices transposed (column-major) in buffer 1
             _overwrite(self.primitive._buffers[1], np.ascontiguousarray(
                 self.poses.transpose(0, 2, 1)))
+            self._dirty = False
+
+
+class _Overlay:
+    """A moving mesh beside the main one: interleaved positions + normals in buffer 0."""
+
+    def __init__(self, faces: np.ndarray, vertices: np.ndarray):
+        if vertices.ndim != 2 or vertices.shape[1] != 3 or len(vertices) == 0:
+            raise ValueError(f"vertices must be (N, 3) with N >= 1, got {vertices.shape}")
+        if faces.ndim != 2 or faces.shape[1] != 3 or faces.min() < 0 or (
+                faces.max() >= len(vertices)):
+            raise ValueError(f"faces must be (F, 3) vertex indices in [0, {len(vertices)})")
+        self.faces = faces.astype(np.int32)
+        self.normals = VertexNormals(self.faces, len(vertices), dtype=np.float32)
+        self.data = np.zeros((len(vertices), _FLOATS_PER_VERTEX), dtype=np.float32)
+        self.primitive = self.mesh = None
+        self._fill(vertices)
+
+    def _fill(self, vertices: np.ndarray) -> None:
+        self.data[:, :3] = vertices
+        self.data[:, 3:] = self.normals(vertices)
+        self._dirty = True
+
+    def set(self, vertices: np.ndarray | None) -> None:
+        if vertices is None:
+            self.mesh.is_visible = False
+            return
+        vertices = np.asarray(vertices, dtype=np.float64)
+        if vertices.shape != (len(self.data), 3):
+            raise ValueError(f"vertices must be ({len(self.data)}, 3), got {vertices.shape}")
+        self.mesh.is_visible = True
+        self._fill(vertices)
+
+    def upload(self) -> None:
+        if self._dirty and self.primitive is not None:
+            _overwrite(self.primitive._buffers[0], self.data)
             self._dirty = False
 
 

@@ -4,8 +4,10 @@ Controls, named after the muscles of the paper's Fig. 7 (values about 0 … 1):
 jaw_open, corner_pull (zygomaticus / risorius), rounding and protrusion (orbicularis oris),
 upper_raise (levator labii), lower_depress (depressor labii), lip_press.
 A timed sequence of mouth shapes (vowels a i u e o, closures m/b/p, smile, rest) at speaking
-rate sets their targets; Cohen–Massaro dominance functions blend neighbouring shapes
-(coarticulation), so controls are smooth, analytic functions of time. Deterministic per seed.
+rate sets their targets (optionally with extreme shapes: a shout, a hard pucker, a wide grin,
+lips pressed and rolled in; and fast speech); Cohen–Massaro dominance functions blend
+neighbouring shapes (coarticulation), so controls are smooth, analytic functions of time.
+Deterministic per seed.
 
 Arrays: rest markers (16, 3) m in model space (SPEC §2); motion (T, 16, 3) m.
 """
@@ -29,9 +31,20 @@ SHAPES = {
     "m":     (0.0, 0.0, 0.0, 0.1, 0.0, 0.0, 1.0),
     "smile": (0.1, 1.0, 0.0, 0.0, 0.3, 0.0, 0.0),
 }
+# Extreme shapes (the hard session): beyond the range of ordinary speech.
+EXTREME_SHAPES = {
+    "shout":  (1.7, 0.2, 0.0, 0.0, 0.5, 0.8, 0.0),
+    "pucker": (0.15, 0.0, 1.5, 1.5, 0.0, 0.0, 0.0),
+    "grin":   (0.3, 1.7, 0.0, 0.0, 0.7, 0.45, 0.0),
+    "rollin": (0.0, 0.3, 0.0, 0.0, 0.0, 0.0, 1.0),
+}
+SHAPES.update(EXTREME_SHAPES)
 VOWELS = ("a", "i", "u", "e", "o")
 # How strongly a shape holds its targets against its neighbours (closures must close).
-DOMINANCE = {"m": 4.0, "rest": 0.7, "smile": 1.5}
+DOMINANCE = {"m": 4.0, "rest": 0.7, "smile": 1.5, "shout": 2.0, "pucker": 2.0, "grin": 2.0,
+             "rollin": 4.0}
+EXTREME_SHARE = 0.3  # with extreme shapes: the fraction of vowels replaced by one
+FAST_FACTOR = 1.8  # fast speech: the speaking rate times this
 
 
 def default_rest() -> np.ndarray:
@@ -47,13 +60,18 @@ def default_rest() -> np.ndarray:
     return np.vstack([outer, inner])
 
 
-def speech_script(duration: float, *, seed: int = 0, rate: float = 5.0):
+def speech_script(duration: float, *, seed: int = 0, rate: float = 5.0, extreme: bool = False):
     """A random timed sequence of mouth shapes: (names list, centre times (S,), widths (S,)).
 
     Syllables (consonant closure or none, then a vowel) at ``rate`` syllables/s with jitter,
-    pauses at rest and the odd smile. Starts and ends at rest.
+    pauses at rest and the odd smile. Starts and ends at rest. With ``extreme``, about
+    ``EXTREME_SHARE`` of the vowels become extreme shapes, held a little longer (the script
+    without ``extreme`` is unchanged: extra random draws come from a second generator).
     """
+    if not (rate > 0 and np.isfinite(rate)):
+        raise ValueError(f"rate must be > 0 syllables/s, got {rate}")
     rng = np.random.default_rng(seed)
+    wild = np.random.default_rng([seed, 1])
     names, centres, widths = ["rest"], [0.0], [0.25]
     t = 0.3
     while t < duration - 0.4:
@@ -76,6 +94,9 @@ def speech_script(duration: float, *, seed: int = 0, rate: float = 5.0):
             widths.append(0.35 * syllable)
             centres.append(t + 0.2 * syllable)
         names.append(VOWELS[rng.integers(len(VOWELS))])
+        if extreme and wild.uniform() < EXTREME_SHARE:
+            names[-1] = list(EXTREME_SHAPES)[wild.integers(len(EXTREME_SHAPES))]
+            syllable *= 1.3
         widths.append(0.5 * syllable)
         centres.append(t + 0.65 * syllable)
         t += syllable
@@ -152,14 +173,21 @@ def lip_motion(
     rest: np.ndarray | None = None,
     seed: int = 0,
     rate: float = 5.0,
+    extreme: bool = False,
+    fast: bool = False,
 ) -> np.ndarray:
     """Speech-like marker motion (T, 16, 3) m at ``times`` (T,) s.
 
-    The motion is a function of (``duration`` s, default the last time; ``seed``; ``rate``)
-    alone, so any set of times samples the same motion.
+    ``rest`` (16, 3) m: the rest markers the motion starts from (e.g. a face model's
+    ``rest_markers``; default :func:`default_rest`); displacements scale with its mouth width.
+    ``rate`` syllables/s; ``fast`` multiplies it by ``FAST_FACTOR`` (more undershoot, higher
+    speeds); ``extreme`` mixes in :data:`EXTREME_SHAPES`. The motion is a function of
+    (``duration`` s, default the last time; ``seed``; ``rate``; the options) alone, so any set
+    of times samples the same motion.
     """
     times = np.asarray(times, dtype=np.float64)
     rest = default_rest() if rest is None else rest
     duration = float(times.max(initial=0.0)) if duration is None else duration
-    script = speech_script(duration, seed=seed, rate=rate)
+    script = speech_script(duration, seed=seed, rate=rate * (FAST_FACTOR if fast else 1.0),
+                           extreme=extreme)
     return shape_markers(rest, controls_at(times, *script))
