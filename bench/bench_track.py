@@ -1,0 +1,134 @@
+"""Tracking benchmark: lipanim's tracker against OpenCV's own trackers on the same videos.
+
+Videos: synthetic discs (tests/trackframes.py: 16 anti-aliased green discs on textured skin,
+640×480, sensor noise σ = 4, H.264 round trip, some hidden) and rendered helmet-camera
+sessions (data/sample_sessions/{clean,noisy,hard}, else a 3 s ``lipanim synth`` made in
+bench/out/); the baselines run on the discs and the first rendered session.
+Decoding is timed apart; tracking times are for tracking alone on decoded frames, one run.
+The OpenCV baselines (KCF, CSRT; opencv-contrib) get 16 instances started from the *true*
+first-frame boxes (they cannot find markers themselves) and report every frame (they do not
+know when a marker is hidden).
+"""
+
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from lipanim import track as tr
+from lipanim import video
+from lipanim.config import TrackConfig
+from lipanim.evaluate import evaluate, load_truth_2d
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+from tests.trackframes import mouth_motion, render  # noqa: E402
+
+OUT = Path(__file__).resolve().parent / "out"
+BASELINE_FRAMES = 90
+
+
+def _discs_session():
+    OUT.mkdir(exist_ok=True)
+    count = 300
+    truth = mouth_motion(count, seed=5, speed=1.5)
+    visible = np.ones((count, 16), dtype=bool)
+    for j in range(16):
+        visible[20 + 17 * j:28 + 17 * j, j] = False
+    path = OUT / "track_discs.mp4"
+    frames = render(truth, visible, noise=4.0, seed=5)
+    with video.mp4_writer(path, fps=30, width=640, height=480) as w:
+        for frame in frames:
+            w.write(frame)
+    return "synthetic discs", path, truth, visible
+
+
+def _rendered_sessions():
+    """The sample sessions there are (clean, noisy, hard), else a 3 s clean one made here."""
+    found = []
+    for name in ("clean", "noisy", "hard"):
+        folder = ROOT / "data" / "sample_sessions" / name
+        if (folder / "video.mp4").exists() and (folder / "truth.json").exists():
+            found.append(folder)
+    if not found:
+        folder = OUT / "track_session"
+        if not (folder / "video.mp4").exists():
+            subprocess.run([str(Path(sys.executable).parent / "lipanim"), "synth", "-q",
+                            "--out", str(folder), "--duration", "3"], check=True)
+        found.append(folder)
+    for folder in found:
+        truth = load_truth_2d(folder / "truth.json")
+        yield (f"rendered session {folder.relative_to(ROOT)}", folder / "video.mp4",
+               truth.points, truth.visible)
+
+
+def _opencv(kind: str, frames_bgr, truth, radius: float):
+    create = {"KCF": cv2.TrackerKCF_create, "CSRT": cv2.TrackerCSRT_create}[kind]
+    size = int(round(2 * radius + 6))
+    trackers = []
+    for x, y in truth[0]:
+        t = create()
+        t.init(frames_bgr[0], (int(round(x - size / 2)), int(round(y - size / 2)), size, size))
+        trackers.append(t)
+    points = np.full((len(frames_bgr), 16, 2), np.nan)
+    points[0] = truth[0]
+    started = time.perf_counter()
+    for i, frame in enumerate(frames_bgr[1:], start=1):
+        for j, t in enumerate(trackers):
+            ok, (bx, by, bw, bh) = t.update(frame)
+            if ok:
+                points[i, j] = (bx + bw / 2 - 0.5, by + bh / 2 - 0.5)
+    return points, (len(frames_bgr) - 1) / (time.perf_counter() - started)
+
+
+def _row(name, fps, points, truth, visible) -> str:
+    r = evaluate(points, truth, visible)
+    return (f"| {name} | {fps:,.0f} | {r['rmse_px_all']:.3f} | {r['detection_rate']:.3f} | "
+            f"{r['false_detections']} / {r['hidden']} | {r['misplaced']} | "
+            f"{r['identity_swaps']} |")
+
+
+def main() -> list[str]:
+    lines = ["Tracking (`lipanim track`): frames/s of tracking alone (decoded frames in memory, "
+             "1 process), error against truth on visible markers; misplaced = tracked > 2 px "
+             "from the truth; baselines over the first "
+             f"{BASELINE_FRAMES} frames, started from the true positions.", ""]
+    for k, (name, path, truth, visible) in enumerate(
+            [_discs_session(), *_rendered_sessions()]):
+        started = time.perf_counter()
+        frames = list(video.read_frames(path))
+        decode = len(frames) / (time.perf_counter() - started)
+        truth, visible = truth[:len(frames)], visible[:len(frames)]
+        started = time.perf_counter()
+        points, _ = tr.track(frames, config=TrackConfig())
+        fps = len(frames) / (time.perf_counter() - started)
+        h, w = frames[0].shape[:2]
+        lines += [f"{name}: {len(frames)} frames {w}×{h}, decoding (PyAV) {decode:,.0f} "
+                  "frames/s", "",
+                  "| tracker | frames/s | RMSE px | detection rate | false / hidden | "
+                  "misplaced | identity swaps |", "|---|---|---|---|---|---|---|",
+                  _row("lipanim", fps, points, truth, visible)]
+        if k > 1:  # baselines on the synthetic discs and the first rendered session
+            lines.append("")
+            continue
+        n = min(BASELINE_FRAMES, len(frames))
+        bgr = [cv2.cvtColor(f, cv2.COLOR_RGB2BGR) for f in frames[:n]]
+        ours_n = evaluate(points[:n], truth[:n], visible[:n])
+        lines.append(f"| lipanim, first {n} frames | – | {ours_n['rmse_px_all']:.3f} | "
+                     f"{ours_n['detection_rate']:.3f} | {ours_n['false_detections']} / "
+                     f"{ours_n['hidden']} | {ours_n['misplaced']} | "
+                     f"{ours_n['identity_swaps']} |")
+        radius = 6.0 if "discs" in name else 8.0
+        for kind in ("KCF", "CSRT"):
+            base, base_fps = _opencv(kind, bgr, truth[:n], radius)
+            lines.append(_row(f"OpenCV {kind} × 16, first {n} frames", base_fps, base,
+                              truth[:n], visible[:n]))
+        lines.append("")
+    return lines
+
+
+if __name__ == "__main__":
+    print("\n".join(main()))

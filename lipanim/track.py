@@ -1,0 +1,754 @@
+"""Marker tracking (SPEC §1 step 1): 16 coloured lip stickers in video frames → 2D tracks.
+
+Frames are (H, W, 3) uint8 RGB. Image space (SPEC §2): pixels, origin at the centre of the
+top-left pixel, x right, y down, so pixel (row i, column j) is the point (j, i). Tracks are
+(T, 16, 2) float64 px in SPEC marker order, NaN where a marker is lost, with a confidence
+(T, 16) in [0, 1] (0 where lost).
+
+Per frame:
+
+1. **Detect** blobs of the marker colour (HSV range) in a box around the predicted markers,
+   on a strided image (every 2nd pixel when stickers are large enough).
+2. If exactly 16 sticker-sized blobs show and none is two stickers touching, **label** them
+   from the geometry (:func:`label_markers`), as in the first frame: identities are
+   re-anchored whenever the mouth shows every marker apart.
+3. Else **predict** every marker: constant velocity from its last two positions; a lost one
+   from the others (a linear shape model of the mouth learned online from frames that showed
+   all 16, else the motion of its own lip since it was last seen), then **align** all the
+   predictions to the blobs by iterated closest points (optimal assignment with
+   ``linear_sum_assignment`` within a gate, then a robust affine fit), which absorbs the
+   accelerations constant velocity misses (the jaw snapping open).
+4. **Refine** every marker at full resolution (:func:`refine_centres`: centroid of the
+   background-subtracted colour weight, linear in the sticker's pixel coverage, fenced off
+   from the neighbours by bisectors, with the cut-off cap of an overlapping neighbour added
+   back), jointly, twice: once from the predictions, once fenced only by the stickers found.
+5. **Validate**: a marker is reported lost rather than misplaced when it shows under
+   ``min_area_ratio`` of its usual area (partly hidden), lost its contrast, moved more than
+   the gate from its aligned prediction, is nearer another marker's prediction than its own,
+   breaks the contour's order (an upper-lip marker below its lower-lip partner, an inner
+   corner outside its outer one), sits within 1.3 radii of another found marker (one
+   sticker mostly over the other: which is which cannot be told), or moves with the other
+   lip. A lost marker whose partner (corner pair, column pair) is found next to an unclaimed
+   blob takes that blob, the two ordered as the contour orders them.
+
+The first frame with 16 apart (within ``start_frames``) is labelled; frames before it are
+tracked backwards from it.
+"""
+
+import math
+from collections import deque
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+from scipy.signal import savgol_filter
+
+from lipanim.config import TrackConfig
+from lipanim.errors import in_file
+from lipanim.formats import Tracks
+from lipanim.markers import MARKER_NAMES, N_MARKERS, N_PER_CONTOUR
+
+# Hue (degrees) of each marker colour's centre.
+HUES = {"red": 0.0, "yellow": 60.0, "green": 120.0, "cyan": 180.0, "blue": 240.0,
+        "magenta": 300.0}
+_FAR = 1e12
+DEFAULTS = TrackConfig()
+
+
+class TrackingError(ValueError):
+    """The video cannot be tracked (no frames, markers not found); the message has a hint."""
+
+
+@dataclass(frozen=True)
+class Blobs:
+    """Candidate markers in one frame: ``centres`` (N, 2) px, ``areas`` (N,) px²."""
+
+    centres: np.ndarray
+    areas: np.ndarray
+
+
+# --------------------------------------------------------------------------------------------
+# Colour
+
+
+def colour_weights(colour: str) -> np.ndarray:
+    """(3,) float32: RGB projection whose value grows linearly with the sticker's coverage.
+
+    The pure colour of the hue minus its grey level: for green (-1/3, 2/3, -1/3). A pixel that
+    mixes sticker and skin by coverage a projects to a·w_sticker + (1 − a)·w_skin.
+    """
+    h = HUES[colour] / 60.0
+    rgb = np.array([_hue_channel(h, 5.0), _hue_channel(h, 3.0), _hue_channel(h, 1.0)])
+    return (rgb - rgb.mean()).astype(np.float32)
+
+
+def _hue_channel(h: float, shift: float) -> float:
+    k = (shift + h) % 6.0
+    return 1.0 - max(0.0, min(k, 4.0 - k, 1.0))
+
+
+def _hue_ranges(cfg: TrackConfig) -> list[tuple[int, int]]:
+    """OpenCV hue ranges (0 … 179) covering HUES[colour] ± hue_tolerance."""
+    lo = (HUES[cfg.marker_colour] - cfg.hue_tolerance) / 2.0
+    hi = (HUES[cfg.marker_colour] + cfg.hue_tolerance) / 2.0
+    if cfg.hue_tolerance >= 90:
+        return [(0, 179)]
+    if lo < 0:
+        return [(0, int(hi)), (int(math.ceil(lo + 180)), 179)]
+    if hi > 179:
+        return [(int(math.ceil(lo)), 179), (0, int(hi - 180))]
+    return [(int(math.ceil(lo)), int(hi))]
+
+
+def colour_mask(image: np.ndarray, cfg: TrackConfig) -> np.ndarray:
+    """(H, W) uint8 mask (255 = marker colour) of an (H, W, 3) uint8 RGB image."""
+    hsv = cv2.cvtColor(np.ascontiguousarray(image), cv2.COLOR_RGB2HSV)
+    s_min, v_min = int(round(cfg.min_saturation * 255)), int(round(cfg.min_value * 255))
+    mask = None
+    for lo, hi in _hue_ranges(cfg):
+        part = cv2.inRange(hsv, (lo, s_min, v_min), (hi, 255, 255))
+        mask = part if mask is None else cv2.bitwise_or(mask, part)
+    return mask
+
+
+def detect_blobs(frame: np.ndarray, cfg: TrackConfig, *, roi=None, stride: int = 1) -> Blobs:
+    """Blobs of the marker colour in ``frame`` (H, W, 3) uint8: coarse centres in full px.
+
+    ``roi`` (x0, y0, x1, y1) px limits the search; ``stride`` samples every n-th pixel (the
+    areas are scaled back to full-resolution px²). Blobs outside [min_area, max_area] are
+    dropped.
+    """
+    h, w = frame.shape[:2]
+    x0, y0, x1, y1 = (0, 0, w, h) if roi is None else roi
+    mask = colour_mask(frame[y0:y1:stride, x0:x1:stride], cfg)
+    count, _, stats, centroids = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    areas = stats[1:, cv2.CC_STAT_AREA].astype(np.float64) * stride * stride
+    keep = (areas >= cfg.min_area) & (areas <= cfg.max_area)
+    centres = centroids[1:][keep] * stride + (x0, y0)
+    return Blobs(centres=centres.astype(np.float64), areas=areas[keep])
+
+
+def refine_centres(
+    frame: np.ndarray, centres: np.ndarray, radii: np.ndarray, *, weights: np.ndarray,
+    active: np.ndarray | None = None, iterations: int = 4, reach: float = 3.0,
+    chroma: bool = False,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Sub-pixel centres (M, 2) px of stickers of radius ``radii`` (M,) px near ``centres``.
+
+    Each sticker's weight is the colour projection (``weights``, see :func:`colour_weights`)
+    minus its window border's median and 3 robust standard deviations of that border (skin
+    texture, noise), clipped at 0: linear in the sticker's coverage of each pixel. Its
+    centre is the weight's centroid over a disc of radius + 1.5 px about the current centre
+    (radius + ``reach`` px on the first iteration), on the side of the bisectors nearer it
+    than any ``active`` (M,) other sticker; where two stickers overlap, the cap of the disc
+    that the bisector cuts off is added back analytically (equal discs). Iterated
+    ``iterations`` times, all stickers at once.
+
+    Returns centres (M, 2) px, visible areas (M,) px² (weight sum over its peak, plus the cut
+    caps) and peaks (M,) (the weight's top values: the sticker's contrast).
+    """
+    h, w = frame.shape[:2]
+    c = np.asarray(centres, dtype=np.float64).copy()
+    radii = np.asarray(radii, dtype=np.float64)
+    m = len(c)
+    if m == 0:
+        return c, np.zeros(0), np.zeros(0)
+    active = np.ones(m, dtype=bool) if active is None else np.asarray(active, dtype=bool)
+    k = min(3, int(active.sum()))
+    area = peak = np.zeros(m)
+    # the colour weight, once, over the box that holds every window
+    span = int(math.ceil(radii.max() + max(reach, 1.5))) + 2 + 8
+    bx0 = int(np.clip(np.floor(c[:, 0].min()) - span, 0, w - 1))
+    by0 = int(np.clip(np.floor(c[:, 1].min()) - span, 0, h - 1))
+    bx1 = int(np.clip(np.ceil(c[:, 0].max()) + span + 1, 1, w))
+    by1 = int(np.clip(np.ceil(c[:, 1].max()) + span + 1, 1, h))
+    rgb = frame[by0:by1, bx0:bx1].reshape(-1, 3).astype(np.float32)
+    image = rgb @ weights
+    if chroma:  # divide out shading: a sticker darker on one side still weighs evenly
+        image *= 128.0 / np.maximum(rgb.sum(axis=1) / 3.0, 16.0)
+    image = image.reshape(by1 - by0, bx1 - bx0)
+    for it in range(iterations):
+        grow = reach if it == 0 else 1.5
+        keep_r = radii + grow
+        half = int(math.ceil(radii.max() + grow)) + 2
+        offsets = np.arange(-half, half + 1)
+        ic = np.rint(c).astype(np.intp)
+        xs = np.clip(ic[:, 0, None] + offsets, bx0, bx1 - 1)  # (M, K)
+        ys = np.clip(ic[:, 1, None] + offsets, by0, by1 - 1)
+        value = image[(ys - by0)[:, :, None], (xs - bx0)[:, None, :]]  # (M, K, K)
+        border = np.concatenate(
+            [value[:, 0, :], value[:, -1, :], value[:, 1:-1, 0], value[:, 1:-1, -1]], axis=1)
+        mid = border.shape[1] // 2
+        background = np.partition(border, mid, axis=1)[:, mid]
+        deviation = np.abs(border - background[:, None])
+        spread = np.partition(deviation, mid, axis=1)[:, mid] * 1.4826
+        gx = xs.astype(np.float32)[:, None, :]
+        gy = ys.astype(np.float32)[:, :, None]
+        inside = (gx - c[:, 0, None, None]) ** 2 + (gy - c[:, 1, None, None]) ** 2 \
+            <= (keep_r ** 2)[:, None, None]
+        moment = np.zeros((m, 2))
+        cut = np.zeros(m)
+        if k > 0:
+            d = np.linalg.norm(c[:, None] - c[None], axis=-1)
+            d[:, ~active] = np.inf
+            np.fill_diagonal(d, np.inf)
+            near = np.argsort(d, axis=1)[:, :k]  # (M, k)
+            for n in range(k):
+                other = c[near[:, n]]
+                dn = d[np.arange(m), near[:, n]]
+                valid = dn < 2 * half  # farther: the bisector misses the window
+                if not valid.any():
+                    break
+                # nearer c than other: (p - mid) · (other - c) < 0
+                mid = 0.5 * (c + other)
+                side = ((gx - mid[:, 0, None, None]) * (other - c)[:, 0, None, None]
+                        + (gy - mid[:, 1, None, None]) * (other - c)[:, 1, None, None]) < 0
+                inside &= side | ~valid[:, None, None]
+                hh = np.where(valid, dn / 2, np.inf)
+                overlap = hh < radii
+                r2 = radii ** 2
+                hs = np.where(overlap, hh, 0.0)
+                seg = np.where(overlap, r2 * np.arccos(np.clip(hs / radii, -1, 1))
+                               - hs * np.sqrt(np.clip(r2 - hs ** 2, 0, None)), 0.0)
+                mom = np.where(overlap, 2.0 / 3.0 * np.clip(r2 - hs ** 2, 0, None) ** 1.5, 0.0)
+                u = (other - c) / np.where(valid & (dn > 0), dn, 1.0)[:, None]
+                moment += mom[:, None] * np.where(valid[:, None], u, 0.0)
+                cut += seg
+        v = np.maximum(value - (background + 3.0 * spread)[:, None, None], 0.0) * inside
+        total = v.sum(axis=(1, 2))
+        ok = total > 0
+        safe = np.where(ok, total, 1.0)
+        centroid = np.stack([(v * gx).sum(axis=(1, 2)), (v * gy).sum(axis=(1, 2))], 1)
+        centroid /= safe[:, None]
+        full = np.pi * radii ** 2
+        shift = moment / np.maximum(full - cut, 0.25 * full)[:, None]
+        c = np.where(ok[:, None], centroid + shift, c)
+    flat = v.reshape(m, -1)
+    peak = np.partition(flat, flat.shape[1] - 3, axis=1)[:, -3:].mean(axis=1)
+    area = np.where(peak > 0, total / np.where(peak > 0, peak, 1.0), 0.0) + cut
+    return c, area, peak
+
+
+# --------------------------------------------------------------------------------------------
+# Identities
+
+
+def label_markers(centres: np.ndarray) -> np.ndarray:
+    """(16,) indices into ``centres`` (16, 2) px giving the SPEC order (§2).
+
+    Outer contour: the points on the convex hull, completed to 8 by the points farthest above
+    or below the centroid (a Cupid's bow puts the upper middle marker inside the hull), or cut
+    to 8 by dropping the hull points nearest the centroid in coordinates scaled by the points'
+    spread; the rest are inner. On each contour the leftmost and rightmost points are the
+    corners 0 and 4; the other six pair up by x into columns, the upper of each (smaller y
+    in the image) on the upper lip (1, 2, 3 from left to right), the lower on the lower lip
+    (7, 6, 5).
+    """
+    centres = np.asarray(centres, dtype=np.float64)
+    if centres.shape != (N_MARKERS, 2):
+        raise ValueError(f"label_markers needs (16, 2) centres, got {centres.shape}")
+    q = (centres - centres.mean(axis=0)) / np.maximum(np.ptp(centres, axis=0), 1e-9)
+    hull = list(cv2.convexHull(centres.astype(np.float32), returnPoints=False).ravel())
+    rest = [i for i in np.argsort(-np.abs(q[:, 1])) if i not in hull]
+    while len(hull) < N_PER_CONTOUR:
+        hull.append(rest.pop(0))
+    if len(hull) > N_PER_CONTOUR:
+        radius = np.hypot(q[hull, 0], q[hull, 1])
+        hull = [hull[i] for i in np.argsort(-radius)[:N_PER_CONTOUR]]
+    outer = np.array(sorted(hull))
+    inner = np.setdiff1d(np.arange(N_MARKERS), outer)
+    return np.concatenate([_contour_order(centres, outer), _contour_order(centres, inner)])
+
+
+def _contour_order(centres: np.ndarray, members: np.ndarray) -> np.ndarray:
+    """The 8 ``members`` in SPEC order: the leftmost and rightmost are the corners (0, 4); the
+    other 6, sorted by x, pair up into left, middle and right columns, the upper (smaller y)
+    of each pair on the upper lip (1, 2, 3), the other on the lower lip (7, 6, 5)."""
+    p = centres[members]
+    by_x = np.argsort(p[:, 0], kind="stable")
+    left, right, middle = by_x[0], by_x[-1], by_x[1:-1].reshape(3, 2)
+    upper_first = p[middle[:, 0], 1] <= p[middle[:, 1], 1]
+    upper = np.where(upper_first, middle[:, 0], middle[:, 1])
+    lower = np.where(upper_first, middle[:, 1], middle[:, 0])
+    return members[np.concatenate([[left], upper, [right], lower[::-1]])]
+
+
+# --------------------------------------------------------------------------------------------
+# Tracking
+
+
+def _map_point(src: np.ndarray, dst: np.ndarray, weights: np.ndarray,
+               point: np.ndarray) -> np.ndarray:
+    """``point`` (2,) moved by the weighted least-squares affine map taking src → dst (N, 2);
+    a similarity when fewer than 3 points or they are collinear."""
+    root = np.sqrt(weights / weights.sum())[:, None]
+    if len(src) >= 3:
+        a = np.hstack([src, np.ones((len(src), 1))]) * root
+        x, _, rank, sv = np.linalg.lstsq(a, dst * root, rcond=None)
+        if rank == 3 and sv[-1] > 1e-6 * sv[0]:
+            return np.array([point[0], point[1], 1.0]) @ x
+    zs = src[:, 0] + 1j * src[:, 1]
+    zd = dst[:, 0] + 1j * dst[:, 1]
+    w = weights / weights.sum()
+    ms, md = (w * zs).sum(), (w * zd).sum()
+    den = (w * np.abs(zs - ms) ** 2).sum()
+    scale = (w * np.conj(zs - ms) * (zd - md)).sum() / den if den > 1e-12 else 1.0
+    z = scale * (point[0] + 1j * point[1] - ms) + md
+    return np.array([z.real, z.imag])
+
+
+class _Tracker:
+    """Frame-to-frame state: positions, velocities, anchors for lost markers, areas."""
+
+    def __init__(self, frame_shape, centres, areas, peaks, cfg: TrackConfig):
+        self.cfg = cfg
+        self.h, self.w = frame_shape[:2]
+        self.pos = centres.copy()
+        self.prev = np.full_like(centres, np.nan)
+        self.anchor = np.broadcast_to(centres, (N_MARKERS, N_MARKERS, 2)).copy()
+        self.ref_area = areas.copy()
+        self.ref_peak = peaks.copy()
+        self.radii = np.sqrt(areas / np.pi)
+        spacing = np.linalg.norm(centres[:, None] - centres[None], axis=-1)
+        np.fill_diagonal(spacing, np.inf)
+        self.spacing = float(np.median(spacing.min(axis=1)))
+        self.gate = cfg.gate * self.spacing
+        self.reacquire = cfg.reacquire_gate * self.spacing
+        radius = float(np.median(self.radii))
+        self.stride = cfg.stride or (2 if radius >= 3.5 else 1)
+        self.sigma = float(np.ptp(centres[:, 0])) / 3.0 + 1e-9
+        self.weights = colour_weights(cfg.marker_colour)
+        self.history = deque([centres.ravel()], maxlen=300)
+        self._model, self._model_age = None, 0
+
+    def predict(self) -> np.ndarray:
+        """(16, 2) px: where each marker should be in the next frame.
+
+        Tracked markers: constant velocity. Lost ones: from the tracked markers' predictions
+        through a linear shape model of the mouth learned from the frames so far that showed
+        all 16 (mean + 4 principal modes, ridge fit), or, with too little history, a weighted
+        affine map of the configuration when the marker was last seen."""
+        seen = np.isfinite(self.pos[:, 0])
+        moving = seen & np.isfinite(self.prev[:, 0])
+        pred = self.pos.copy()
+        pred[moving] += self.pos[moving] - self.prev[moving]
+        if seen.all():
+            return pred
+        model = self._shape_model() if seen.sum() >= 4 else None
+        if model is not None:
+            mean, basis = model
+            obs = np.repeat(seen, 2)
+            a = basis[obs]
+            coef = np.linalg.solve(a.T @ a + np.eye(a.shape[1]),
+                                   a.T @ (pred.ravel()[obs] - mean[obs]))
+            full = (mean + basis @ coef).reshape(N_MARKERS, 2)
+            pred[~seen] = full[~seen]
+            return pred
+        for j in np.flatnonzero(~seen):
+            anchor = self.anchor[j]
+            both = seen & np.isfinite(anchor[:, 0])
+            both[j] = False
+            group = both & _SAME_PART[j]
+            if group.any():  # moved as the markers of its own part of the lips moved
+                pred[j] = anchor[j] + np.median(pred[group] - anchor[group], axis=0)
+            elif both.sum() >= 2:
+                d2 = ((anchor[both] - anchor[j]) ** 2).sum(axis=1)
+                wts = np.exp(-d2 / (2 * self.sigma ** 2)) + 1e-6
+                pred[j] = _map_point(anchor[both], pred[both], wts, anchor[j])
+            else:
+                pred[j] = anchor[j]
+        return pred
+
+    def _shape_model(self):
+        """(mean (32,), basis (32, k)) from the recent full frames, or None if too few."""
+        if len(self.history) < 20:
+            return None
+        if self._model is None or self._model_age >= 30:
+            h = np.array(self.history)
+            mean = h.mean(axis=0)
+            _, sv, vt = np.linalg.svd(h - mean, full_matrices=False)
+            k = min(4, len(h) - 1)
+            self._model = (mean, vt[:k].T * (sv[:k] / np.sqrt(len(h))))
+            self._model_age = 0
+        self._model_age += 1
+        return self._model
+
+    def step(self, frame: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Track one frame: (16, 2) px positions (NaN where lost) and (16,) confidence."""
+        cfg = self.cfg
+        pred = self.predict()
+        seen = np.isfinite(self.pos[:, 0])
+        margin = self.reacquire + 2 * self.radii.max() + 4
+        x0 = max(int(pred[:, 0].min() - margin), 0)
+        y0 = max(int(pred[:, 1].min() - margin), 0)
+        x1 = min(int(pred[:, 0].max() + margin) + 1, self.w)
+        y1 = min(int(pred[:, 1].max() + margin) + 1, self.h)
+        blobs = Blobs(np.zeros((0, 2)), np.zeros(0))
+        if x1 - x0 > 0 and y1 - y0 > 0:
+            blobs = detect_blobs(frame, cfg, roi=(x0, y0, x1, y1), stride=self.stride)
+        gates = np.where(seen, self.gate, self.reacquire)
+        clean = clean_blobs(blobs)
+        if clean is not None:  # all 16 apart: identities from the geometry, as at the start
+            est, area, peak = refine_centres(frame, clean.centres, self.radii_of(clean),
+                                             weights=self.weights, reach=1.5, iterations=3)
+            order = label_markers(est)
+            est, area, peak = est[order], area[order], peak[order]
+            moved = np.linalg.norm(est - pred, axis=1)
+            ok = area >= cfg.min_area_ratio * self.ref_area
+            everyone = np.ones(N_MARKERS, dtype=bool)
+            if not _plausible(est, everyone, est, float(np.median(self.radii))).all():
+                clean = None  # the geometry does not read as two lip contours: track
+        if clean is None:
+            pred = self._align(pred, seen, blobs)
+            est, area, peak = refine_centres(frame, pred, self.radii, weights=self.weights,
+                                             reach=4.0, iterations=3)
+            moved = np.linalg.norm(est - pred, axis=1)
+            ok = ((area >= cfg.min_area_ratio * self.ref_area)
+                  & (peak >= 0.5 * self.ref_peak) & (moved <= gates))
+            # a sticker that is there but not trusted still fences off its pixels
+            there = ok | ((peak >= 0.5 * self.ref_peak) & (area >= 0.25 * self.ref_area))
+            est, area, peak = refine_centres(frame, est, self.radii, weights=self.weights,
+                                             active=there, iterations=1, reach=1.5)
+            ok &= (area >= cfg.min_area_ratio * self.ref_area) & (peak >= 0.5 * self.ref_peak)
+            ok &= _moves_with_its_lip(est - self.pos, ok)
+        # each marker nearest its own prediction (else it took a neighbour's sticker)
+        ok &= np.argmin(np.linalg.norm(est[:, None] - pred[None], axis=-1), axis=1) \
+            == np.arange(N_MARKERS)
+        ok = _plausible(est, ok, pred, float(np.median(self.radii)))
+        if clean is None and not ok.all():
+            est, area, peak, ok = self._complete_pairs(frame, blobs, pred, est, area, peak,
+                                                       ok)
+        new = np.where(ok[:, None], est, np.nan)
+        ratio = np.clip(area / self.ref_area, 0.0, 1.0)
+        conf = np.where(ok, ratio * (1.0 - 0.5 * np.clip(moved / gates, 0, 1) ** 2), 0.0)
+        self.prev, self.pos = self.pos, new
+        if ok.all():
+            self.history.append(new.ravel())
+        if ok.any():
+            self.anchor[ok] = new
+            self.ref_area[ok] = 0.95 * self.ref_area[ok] + 0.05 * np.minimum(
+                area[ok], 1.5 * self.ref_area[ok])
+            self.ref_peak[ok] = 0.95 * self.ref_peak[ok] + 0.05 * peak[ok]
+            self.radii = np.sqrt(self.ref_area / np.pi)
+        return new, conf
+
+    def _complete_pairs(self, frame, blobs: Blobs, pred, est, area, peak, ok):
+        """Give a lost marker the unclaimed sticker beside its found partner (the outer and
+        inner marker of a corner or a column, the two inner markers of a column: pairs
+        that touch when the mouth closes), the two ordered as the contour orders them."""
+        radius = float(np.median(self.radii))
+        sized = blobs.areas >= 0.15 * np.median(self.ref_area)
+        free = blobs.centres[sized]
+        if len(free) == 0:
+            return est, area, peak, ok
+        found = np.where(ok[:, None], est, np.nan)
+        gap = np.linalg.norm(free[:, None] - found[None], axis=-1)
+        free = free[~(np.nan_to_num(gap, nan=np.inf) < 1.5 * radius).any(axis=1)]
+        est, area, peak, ok = est.copy(), area.copy(), peak.copy(), ok.copy()
+        for first, second, axis in _PAIRS:
+            if ok[first] == ok[second] or len(free) == 0:
+                continue
+            have = first if ok[first] else second
+            near = np.flatnonzero(np.linalg.norm(free - est[have], axis=1) < 2.5 * radius)
+            if len(near) != 1:
+                continue
+            two = np.stack([est[have], free[near[0]]])
+            two = two[np.argsort(two[:, axis])]
+            pair = [first, second]
+            c, a, pk = refine_centres(frame, two, self.radii[pair], weights=self.weights,
+                                      iterations=3, reach=1.5)
+            if ((a >= self.cfg.min_area_ratio * self.ref_area[pair]).all()
+                    and (pk >= 0.5 * self.ref_peak[pair]).all()):
+                est[pair], area[pair], peak[pair], ok[pair] = c, a, pk, True
+                free = np.delete(free, near[0], axis=0)
+        ok = _plausible(est, ok, pred, radius)
+        return est, area, peak, ok
+
+    def radii_of(self, blobs: Blobs) -> np.ndarray:
+        return np.sqrt(blobs.areas / np.pi)
+
+    def _align(self, pred: np.ndarray, seen: np.ndarray, blobs: Blobs) -> np.ndarray:
+        """Predictions moved by the affine map that best takes them onto this frame's blobs.
+
+        Iterated closest points: optimal assignment (squared distance, gated) of predicted
+        markers to blob centres, then a robust (Cauchy-weighted) least-squares affine fit of
+        the matched predictions onto their blobs, a few times. This absorbs what constant
+        velocity misses (the jaw starting to open, the head shaking the helmet)."""
+        if len(blobs.centres) < 4:
+            return pred
+        current = pred
+        loose = 2.0 * self.spacing + self.gate
+        for _ in range(3):
+            d = np.linalg.norm(current[:, None] - blobs.centres[None], axis=-1)
+            cost = np.where(d <= loose, d * d, _FAR)
+            rows, cols = linear_sum_assignment(cost)
+            good = cost[rows, cols] < _FAR
+            rows, cols = rows[good], cols[good]
+            if len(rows) < 4:
+                return current
+            residual = np.linalg.norm(blobs.centres[cols] - current[rows], axis=1)
+            scale = max(0.25 * self.spacing, 1.0)
+            w = 1.0 / (1.0 + (residual / scale) ** 2) * np.where(seen[rows], 1.0, 0.3)
+            src = np.hstack([pred[rows], np.ones((len(rows), 1))]) * np.sqrt(w)[:, None]
+            x, _, rank, _ = np.linalg.lstsq(src, blobs.centres[cols] * np.sqrt(w)[:, None],
+                                            rcond=None)
+            if rank < 3:
+                return current
+            current = np.hstack([pred, np.ones((N_MARKERS, 1))]) @ x
+        return current
+
+
+# Pairs (a, b) of marker indices where a must lie above b (smaller y) and (c, d) where c must
+# lie left of d: upper lip over lower lip, outer contour outside the inner one, each contour
+# in order from its left corner to its right one.
+_ABOVE = [(1, 9), (2, 10), (3, 11), (9, 15), (10, 14), (11, 13), (15, 7), (14, 6), (13, 5)]
+_LEFT = [(0, 8), (12, 4)] + [(a + k, b + k) for k in (0, 8) for a, b in (
+    (0, 1), (1, 2), (2, 3), (3, 4), (0, 7), (7, 6), (6, 5), (5, 4))]
+
+
+def _plausible(points: np.ndarray, found: np.ndarray, guess: np.ndarray,
+               radius: float) -> np.ndarray:
+    """(16,) bool: which of the ``found`` markers at ``points`` (16, 2) px to keep.
+
+    Dropped: both markers of a pair in the wrong order (an upper-lip marker below its
+    lower-lip partner, an inner corner outside its outer one; a partner that is not found
+    stands at its ``guess``, the prediction) and markers closer than 1.3 ``radius`` to
+    another found one (one sticker mostly over the other, or one blob taken twice: which is
+    which cannot be told)."""
+    ok = found.copy()
+    where = np.where(found[:, None], points, guess)
+    for a, b in _ABOVE:
+        if (found[a] or found[b]) and where[a, 1] >= where[b, 1]:
+            ok[[a, b]] = False
+    for c, d in _LEFT:
+        if (found[c] or found[d]) and where[c, 0] >= where[d, 0]:
+            ok[[c, d]] = False
+    shown = np.where(found[:, None], points, np.nan)
+    d = np.linalg.norm(shown[:, None] - shown[None], axis=-1)
+    np.fill_diagonal(d, np.inf)
+    ok &= ~(d < 1.3 * radius).any(axis=1)
+    return ok
+
+
+# Neighbouring markers that touch when the mouth closes: (first, second, axis) with first
+# the smaller coordinate along axis (0 = x, 1 = y).
+_PAIRS = [(0, 8, 0), (12, 4, 0), (1, 9, 1), (2, 10, 1), (3, 11, 1), (9, 15, 1), (10, 14, 1),
+          (11, 13, 1), (15, 7, 1), (14, 6, 1), (13, 5, 1)]
+_UPPER = np.array([1, 2, 3, 9, 10, 11])
+_LOWER = np.array([5, 6, 7, 13, 14, 15])
+# For each marker, the markers that move with it: its lip, or for a corner its corner pair
+# and the lip markers next to it.
+_SAME_PART = np.zeros((N_MARKERS, N_MARKERS), dtype=bool)
+for _lip in (_UPPER, _LOWER):
+    _SAME_PART[np.ix_(_lip, _lip)] = True
+for _corners, _near in (([0, 8], [0, 8, 1, 7, 9, 15]), ([4, 12], [4, 12, 3, 5, 11, 13])):
+    _SAME_PART[np.ix_(_corners, _near)] = True
+
+
+def _moves_with_its_lip(motion: np.ndarray, ok: np.ndarray, *, apart: float = 3.0):
+    """(16,) bool: False for a lip marker whose frame-to-frame ``motion`` (16, 2) px (NaN if
+    unknown) is nearer the other lip's median motion than its own lip's, by ``apart`` px or
+    more, while the lips move apart or together (a marker stuck to the wrong lip)."""
+    keep = np.ones(N_MARKERS, dtype=bool)
+    known = ok & np.isfinite(motion[:, 0])
+    if known[_UPPER].sum() < 2 or known[_LOWER].sum() < 2:
+        return keep
+    up = np.median(motion[_UPPER][known[_UPPER]], axis=0)
+    down = np.median(motion[_LOWER][known[_LOWER]], axis=0)
+    if np.linalg.norm(up - down) < 2 * apart:
+        return keep
+    to_up = np.linalg.norm(motion - up, axis=1)
+    to_down = np.linalg.norm(motion - down, axis=1)
+    keep[_UPPER] = ~(known[_UPPER] & (to_down[_UPPER] + apart < to_up[_UPPER]))
+    keep[_LOWER] = ~(known[_LOWER] & (to_up[_LOWER] + apart < to_down[_LOWER]))
+    return keep
+
+
+def clean_blobs(blobs: Blobs) -> Blobs | None:
+    """``blobs`` without slivers (under 15 % of the median area: a sticker's edge showing past
+    a lip) if exactly 16 remain and none is 2.3 times the median (two stickers touching);
+    else None."""
+    if len(blobs.areas) < N_MARKERS:
+        return None
+    keep = blobs.areas >= 0.15 * np.median(blobs.areas)
+    if keep.sum() != N_MARKERS or blobs.areas[keep].max() > 2.3 * np.median(blobs.areas[keep]):
+        return None
+    return Blobs(centres=blobs.centres[keep], areas=blobs.areas[keep])
+
+
+def _first_good(frames, cfg: TrackConfig):
+    """Scan up to cfg.start_frames frames for one with exactly 16 blobs, none of them
+    twice the usual size (two stickers touching) — slivers under 15 % of it ignored.
+
+    Returns (buffered frames, index of the good frame, its blobs); raises TrackingError
+    (with a hint) when there is none.
+    """
+    buffered, counts = [], []
+    for frame in frames:
+        if frame.ndim != 3 or frame.shape[2] != 3 or frame.dtype != np.uint8:
+            raise TrackingError(f"frames must be (H, W, 3) uint8 RGB, got {frame.shape} "
+                                f"{frame.dtype}")
+        buffered.append(frame)
+        blobs = detect_blobs(frame, cfg)
+        clean = clean_blobs(blobs)
+        if clean is not None:
+            labelled = clean.centres[label_markers(clean.centres)]
+            radius = float(np.sqrt(np.median(clean.areas) / np.pi))
+            if _plausible(labelled, np.ones(N_MARKERS, dtype=bool), labelled, radius).all():
+                return buffered, len(buffered) - 1, clean
+        if len(blobs.areas):
+            counts.append(int((blobs.areas >= 0.15 * np.median(blobs.areas)).sum()))
+        else:
+            counts.append(0)
+        if len(buffered) >= cfg.start_frames:
+            break
+    if not buffered:
+        raise TrackingError("the video has no frames")
+    colour, most, least = cfg.marker_colour, max(counts), min(counts)
+    where = f"in the first {len(buffered)} frame{'s' * (len(buffered) > 1)}"
+    if most == 0:
+        raise TrackingError(
+            f"found 0 {colour} blobs {where}; check track.marker_colour (and "
+            "track.hue_tolerance, track.min_saturation, track.min_area)")
+    if most < N_MARKERS:
+        raise TrackingError(
+            f"found at most {most} {colour} blobs {where}, need all 16 markers in view in one "
+            "frame to label them; check track.min_area, track.min_saturation or "
+            "track.start_frames")
+    if least > N_MARKERS:
+        raise TrackingError(
+            f"found at least {least} {colour} blobs {where}, more than the 16 markers; "
+            "narrow track.hue_tolerance or raise track.min_area / track.min_saturation")
+    raise TrackingError(
+        f"no frame {where} shows exactly 16 {colour} blobs (between {least} and {most}); "
+        "check track.min_area, track.hue_tolerance or track.start_frames")
+
+
+def track(
+    frames: Iterable[np.ndarray], *, config: TrackConfig = DEFAULTS,
+    on_frame: Callable[[], None] | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Track the 16 markers through ``frames`` (iterable of (H, W, 3) uint8 RGB).
+
+    Returns points (T, 16, 2) float64 px (NaN where lost) and confidence (T, 16) in [0, 1].
+    ``on_frame`` is called once per frame read (progress). Raises TrackingError when there
+    are no frames or no frame among the first ``config.start_frames`` shows 16 markers.
+    """
+    cfg = config
+    iterator = iter(frames)
+    counted = _counting(iterator, on_frame)
+    buffered, start, blobs = _first_good(counted, cfg)
+    first = buffered[start]
+    weights = colour_weights(cfg.marker_colour)
+    centres, areas, peaks = refine_centres(first, blobs.centres, np.sqrt(blobs.areas / np.pi),
+                                           weights=weights, reach=1.5)
+    order = label_markers(centres)
+    centres, areas, peaks = centres[order], areas[order], peaks[order]
+
+    points = [centres]
+    confidence = [np.ones(N_MARKERS)]
+    if start > 0:  # frames before the first good one: track backwards from it
+        backward = _Tracker(first.shape, centres, areas, peaks, cfg)
+        before = [backward.step(f) for f in reversed(buffered[:start])][::-1]
+        points = [p for p, _ in before] + points
+        confidence = [c for _, c in before] + confidence
+    forward = _Tracker(first.shape, centres, areas, peaks, cfg)
+    for frame in buffered[start + 1:]:
+        p, c = forward.step(frame)
+        points.append(p)
+        confidence.append(c)
+    del buffered
+    for frame in counted:
+        if frame.shape != first.shape:
+            raise TrackingError(f"frame {len(points)} is {frame.shape}, the first "
+                                f"{first.shape}")
+        p, c = forward.step(frame)
+        points.append(p)
+        confidence.append(c)
+    points, confidence = np.stack(points), np.stack(confidence)
+    if cfg.smooth > 1:
+        points = smooth(points, cfg.smooth)
+    return points, confidence
+
+
+def _counting(iterator, on_frame):
+    for frame in iterator:
+        if on_frame is not None:
+            on_frame()
+        yield frame
+
+
+def smooth(points: np.ndarray, window: int) -> np.ndarray:
+    """Centred Savitzky–Golay smoothing (degree 2, ``window`` frames) of (T, 16, 2) tracks.
+
+    Each unbroken run of a marker's finite positions is smoothed on its own (no lag: the
+    fit is centred, and at a run's ends it is the end of a fitted polynomial); runs shorter
+    than the window are left as they are. NaN stays NaN.
+    """
+    if window < 3:
+        return points
+    window += 1 - window % 2  # odd
+    out = points.copy()
+    finite = np.isfinite(points[:, :, 0])
+    for j in range(points.shape[1]):
+        edges = np.flatnonzero(np.diff(np.concatenate([[0], finite[:, j], [0]]).astype(int)))
+        for a, b in zip(edges[::2], edges[1::2], strict=True):
+            if b - a >= window:
+                out[a:b, j] = savgol_filter(points[a:b, j], window, 2, axis=0, mode="interp")
+    return out
+
+
+def summary_text(points: np.ndarray, confidence: np.ndarray) -> str:
+    """One log line: frames, frames with all 16 markers, frames lost per marker, confidence."""
+    lost = ~np.isfinite(points[:, :, 0])
+    per_marker = ", ".join(f"{name} {int(n)}" for name, n in
+                           zip(MARKER_NAMES, lost.sum(axis=0), strict=True) if n)
+    mean = float(confidence[~lost].mean()) if (~lost).any() else 0.0
+    return (f"{len(points)} frames, all 16 markers in {int((~lost.any(axis=1)).sum())}; "
+            f"frames lost per marker: {per_marker or 'none'}; mean confidence {mean:.3f}")
+
+
+# --------------------------------------------------------------------------------------------
+# I/O edge
+
+
+def track_video(path, config: TrackConfig = DEFAULTS, *, progress: bool = False) -> Tracks:
+    """Track the markers of the video at ``path`` (InputError naming the file if it cannot)."""
+    from lipanim import video
+
+    info = video.probe(path)
+    with _progress(progress and info.frames > 300, info.frames) as advance:
+        try:
+            points, confidence = track(video.read_frames(path), config=config,
+                                       on_frame=advance)
+        except TrackingError as e:
+            raise in_file(path, str(e)) from None
+    return Tracks(video=str(path), fps=info.fps, image_size=(info.width, info.height),
+                  times=np.arange(len(points)) / info.fps, points=points,
+                  confidence=confidence)
+
+
+class _progress:
+    """A transient rich progress bar on stderr; a no-op when not wanted or not a terminal."""
+
+    def __init__(self, wanted: bool, total: int):
+        self._wanted, self._total, self._bar = wanted, total, None
+
+    def __enter__(self):
+        if self._wanted:
+            from rich.console import Console
+            from rich.progress import Progress
+
+            console = Console(stderr=True)
+            if console.is_terminal:
+                self._bar = Progress(console=console, transient=True)
+                self._bar.start()
+                task = self._bar.add_task("tracking", total=self._total or None)
+                return lambda: self._bar.advance(task)
+        return lambda: None
+
+    def __exit__(self, *exc):
+        if self._bar is not None:
+            self._bar.stop()

@@ -1,0 +1,221 @@
+"""Marker tracking (lipanim.track), its evaluation (lipanim.evaluate), `lipanim track` / `eval`.
+
+Frames are synthetic (tests/trackframes.py): 16 anti-aliased green discs at known sub-pixel
+positions on textured skin, moving, some hidden for a few frames.
+"""
+
+import json
+
+import numpy as np
+import pytest
+
+from lipanim import track as tr
+from lipanim.config import TrackConfig
+from lipanim.evaluate import evaluate
+from lipanim.markers import MARKER_NAMES
+from lipanim.video import mp4_writer
+
+from .trackframes import mouth_motion, render
+
+T = 80
+
+
+@pytest.fixture(scope="module")
+def scene():
+    """Truth (T, 16, 2), visibility (T, 16): outer_6 hidden 20–29, inner_2 30–35, both
+    corners of the left side 50–51."""
+    truth = mouth_motion(T, seed=1)
+    visible = np.ones((T, 16), dtype=bool)
+    visible[20:30, 6] = False
+    visible[30:36, 10] = False
+    visible[50:52, [0, 8]] = False
+    return truth, visible
+
+
+def _errors(points, truth, visible):
+    return np.linalg.norm(points - truth, axis=-1)[visible]
+
+
+def test_colour_weights_are_the_hue_minus_its_grey():
+    np.testing.assert_allclose(tr.colour_weights("green"), [-1 / 3, 2 / 3, -1 / 3], atol=1e-7)
+    np.testing.assert_allclose(tr.colour_weights("yellow"), [1 / 3, 1 / 3, -2 / 3], atol=1e-7)
+    assert tr._hue_ranges(TrackConfig(marker_colour="red", hue_tolerance=20)) == [
+        (0, 10), (170, 179)]
+
+
+def test_labels_follow_the_spec_order_whatever_the_detection_order(scene):
+    truth, _ = scene
+    rng = np.random.default_rng(0)
+    for frame in (0, 17, 40):
+        shuffle = rng.permutation(16)
+        order = tr.label_markers(truth[frame][shuffle])
+        np.testing.assert_array_equal(shuffle[order], np.arange(16))
+    # a mouth turned by 15 degrees still starts at its left corner
+    a = np.radians(15)
+    rot = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+    turned = (truth[0] - 320) @ rot.T + 320
+    np.testing.assert_array_equal(tr.label_markers(turned), np.arange(16))
+
+
+def test_noiseless_tracking_is_sub_pixel_and_keeps_identities(scene):
+    truth, visible = scene
+    points, confidence = tr.track(render(truth, visible), config=TrackConfig())
+    assert points.shape == (T, 16, 2) and confidence.shape == (T, 16)
+    lost = np.isnan(points).any(axis=-1)
+    np.testing.assert_array_equal(lost, ~visible)  # hidden -> NaN, re-acquired on return
+    assert (confidence[lost] == 0).all() and (confidence[~lost] >= 0.4).all()
+    assert np.median(confidence[~lost]) > 0.95
+    errors = _errors(points, truth, visible)
+    assert np.sqrt(np.mean(errors ** 2)) <= 0.05 and errors.max() < 0.1
+    result = evaluate(points, truth, visible)
+    assert result["identity_swaps"] == 0 and result["false_detections"] == 0
+    assert result["detection_rate"] == 1.0
+
+
+def test_noisy_tracking_stays_within_a_tenth_of_a_pixel(scene):
+    truth, visible = scene
+    points, _ = tr.track(render(truth, visible, noise=6.0, seed=3), config=TrackConfig())
+    np.testing.assert_array_equal(np.isnan(points[..., 0]), ~visible)
+    errors = _errors(points, truth, visible)
+    assert np.sqrt(np.mean(errors ** 2)) <= 0.1
+    assert evaluate(points, truth, visible)["identity_swaps"] == 0
+
+
+def test_frames_before_the_first_full_view_are_tracked_backwards(scene):
+    truth, visible = scene
+    visible = visible[:30].copy()
+    visible[:4, 3] = False  # outer_3 hidden at the start: labelling waits for frame 4
+    points, _ = tr.track(render(truth[:30], visible), config=TrackConfig())
+    np.testing.assert_array_equal(np.isnan(points[..., 0]), ~visible)
+    assert _errors(points, truth[:30], visible).max() < 0.1
+
+
+def test_smoothing_has_no_lag_and_keeps_gaps():
+    t = np.arange(40.0)
+    points = np.zeros((40, 16, 2))
+    points[:, :, 0] = (3.0 * t + 0.05 * t ** 2)[:, None]  # accelerating: a lagging filter errs
+    points[10:14, 5] = np.nan
+    out = tr.smooth(points, 7)
+    np.testing.assert_allclose(out[np.isfinite(out)], points[np.isfinite(points)], atol=1e-9)
+    assert np.isnan(out[10:14, 5]).all()
+
+
+def test_a_half_hidden_marker_is_lost_not_misplaced(scene):
+    truth, visible = scene
+    frames = render(truth[:12], visible[:12])
+    # cover the left two thirds of outer_2 from frame 6 on with skin
+    x, y = np.rint(truth[6:12, 2]).astype(int).T
+    for i, (xi, yi) in enumerate(zip(x, y, strict=True)):
+        frames[6 + i, yi - 9:yi + 10, xi - 9:xi + 2] = frames[0, 5, 5]
+    points, _ = tr.track(frames, config=TrackConfig())
+    assert np.isnan(points[6:, 2]).all() and np.isfinite(points[:6, 2]).all()
+
+
+def test_evaluate_counts_a_known_case():
+    truth = np.zeros((5, 16, 2))
+    truth[:, :, 0] = np.arange(16) * 10.0
+    visible = np.ones((5, 16), dtype=bool)
+    visible[4, 15] = False
+    points = truth.copy()
+    points[:, 0, 0] += 0.3  # outer_0: 0.3 px off in every frame
+    points[2:4, [1, 2]] = truth[2:4, [2, 1]]  # outer_1 and outer_2 swapped for 2 frames
+    points[1, 5] = np.nan  # a visible marker missed
+    # inner_7 hidden in frame 4 but reported: a false detection
+    result = evaluate(points, truth, visible)
+    assert result["rmse_px"]["outer_0"] == pytest.approx(0.3)
+    assert result["rmse_px"]["outer_1"] == pytest.approx(np.sqrt(2 * 100 / 5))
+    assert result["identity_swaps"] == 2 and result["swapped_frames"] == 4
+    assert result["detection_rate"] == pytest.approx(78 / 79)
+    assert result["false_detections"] == 1 and result["hidden"] == 1
+    assert result["misplaced"] == 4 and result["hidden_misplaced"] == 0
+
+
+# ---------------------------------------------------------------------------- command line
+
+
+def _write_video(path, frames, fps=30):
+    with mp4_writer(path, fps=fps, width=frames.shape[2], height=frames.shape[1]) as w:
+        for frame in frames:
+            w.write(frame)
+    return path
+
+
+def _write_truth(path, truth, visible, fps=30):
+    path.write_text(json.dumps({
+        "format": "lipanim.truth", "version": 1, "fps": fps, "markers": list(MARKER_NAMES),
+        "frames": [{"t": i / fps, "points2d": p.tolist(), "visible": v.tolist()}
+                   for i, (p, v) in enumerate(zip(truth, visible, strict=True))],
+    }))
+    return path
+
+
+def test_track_and_eval_commands(run, scene, tmp_path):
+    truth, visible = scene
+    n = 40
+    video = _write_video(tmp_path / "v.mp4", render(truth[:n], visible[:n], noise=2.0))
+    out = tmp_path / "tracks.json"
+    result = run("track", video, "-o", out)
+    assert result.exit_code == 0, result.stderr
+    assert "40 frames" in result.stderr and "outer_6 10" in result.stderr
+    data = json.loads(out.read_text())
+    assert data["format"] == "lipanim.tracks" and data["version"] == 1
+    assert data["fps"] == 30.0 and data["image_size"] == [640, 480]
+    assert data["markers"] == list(MARKER_NAMES) and data["video"] == str(video)
+    assert len(data["frames"]) == n and data["frames"][1]["t"] == pytest.approx(1 / 30)
+    assert data["frames"][20]["points"][6] is None and data["frames"][20]["confidence"][6] == 0
+    truth_path = _write_truth(tmp_path / "truth.json", truth[:n], visible[:n])
+    result = run("eval", out, "--truth", truth_path, "--json")
+    assert result.exit_code == 0, result.stderr
+    report = json.loads(result.stdout)
+    assert report["identity_swaps"] == 0 and report["false_detections"] == 0
+    assert report["detection_rate"] == 1.0 and report["rmse_px_all"] < 0.2
+    text = run("eval", out, "--truth", truth_path).stdout
+    assert "identity swaps 0" in text and "outer_0" in text
+
+
+def _bad(run, tmp_path, video, *extra):
+    out = tmp_path / "out.json"
+    result = run("track", video, "-o", out, *extra)
+    assert result.exit_code == 2 and not out.exists()
+    assert "Traceback" not in result.stderr and len(result.stderr.strip().splitlines()) == 1
+    return result.stderr
+
+
+def test_track_rejects_bad_videos(run, scene, tmp_path):
+    truth, visible = scene
+    text = tmp_path / "notes.mp4"
+    text.write_text("not a video")
+    assert "not a readable video" in _bad(run, tmp_path, text)
+    assert "no such file" in _bad(run, tmp_path, tmp_path / "missing.mp4")
+    with mp4_writer(tmp_path / "empty.mp4", fps=30, width=64, height=48):
+        pass
+    assert "empty.mp4" in _bad(run, tmp_path, tmp_path / "empty.mp4")
+
+    skin = _write_video(tmp_path / "skin.mp4", render(truth[:3], np.zeros((3, 16), bool)))
+    assert "found 0 green blobs in the first 3 frames; check track.marker_colour" in _bad(
+        run, tmp_path, skin)
+    few = visible[:3].copy()
+    few[:, [2, 9, 14]] = False
+    assert "found at most 13 green blobs" in _bad(
+        run, tmp_path, _write_video(tmp_path / "few.mp4", render(truth[:3], few)))
+    config = tmp_path / "blue.yaml"
+    config.write_text("track:\n  marker_colour: blue\n")
+    good = _write_video(tmp_path / "good.mp4", render(truth[:3], visible[:3]))
+    assert "found 0 blue blobs" in _bad(run, tmp_path, good, "--config", config)
+
+
+def test_track_of_no_frames_is_an_error():
+    with pytest.raises(tr.TrackingError, match="no frames"):
+        tr.track(iter([]), config=TrackConfig())
+
+
+def test_eval_rejects_bad_truth(run, tmp_path):
+    tracks = tmp_path / "tracks.json"
+    tracks.write_text(json.dumps({
+        "format": "lipanim.tracks", "version": 1, "video": "v.mp4", "fps": 30.0,
+        "image_size": [640, 480], "markers": list(MARKER_NAMES),
+        "frames": [{"t": 0.0, "points": [[1.0, 2.0]] * 16, "confidence": [1.0] * 16}]}))
+    truth = tmp_path / "truth.json"
+    truth.write_text(json.dumps({"format": "lipanim.keys", "version": 1}))
+    result = run("eval", tracks, "--truth", truth)
+    assert result.exit_code == 2 and "format must be 'lipanim.truth'" in result.stderr

@@ -1,0 +1,62 @@
+"""Tracking on the rendered sample sessions (data/sample_sessions/{clean,noisy,hard}).
+
+Skipped where a session is missing. The floors asserted are what the tracker achieves today;
+the goals of issue 5 that it does not reach yet are the xfail tests at the end.
+"""
+
+from pathlib import Path
+
+import pytest
+
+from lipanim import track as tr
+from lipanim import video
+from lipanim.config import TrackConfig
+from lipanim.evaluate import evaluate, load_truth_2d
+
+SESSIONS = Path(__file__).resolve().parents[1] / "data" / "sample_sessions"
+# name: (largest RMSE px, largest number of identity swaps, least detection rate)
+FLOORS = {"clean": (2.0, 20, 0.85), "noisy": (2.0, 20, 0.85), "hard": (15.0, 100, 0.65)}
+_cache = {}
+
+
+def _result(name: str) -> dict:
+    folder = SESSIONS / name
+    if not (folder / "video.mp4").exists() or not (folder / "truth.json").exists():
+        pytest.skip(f"no sample session {folder}")
+    if name not in _cache:
+        truth = load_truth_2d(folder / "truth.json")
+        points, _ = tr.track(video.read_frames(folder / "video.mp4"), config=TrackConfig())
+        n = min(len(points), len(truth.points))
+        _cache[name] = evaluate(points[:n], truth.points[:n], truth.visible[:n])
+    return _cache[name]
+
+
+@pytest.mark.parametrize("name", sorted(FLOORS))
+def test_sample_session_tracking(name):
+    rmse, swaps, detection = FLOORS[name]
+    result = _result(name)
+    assert result["rmse_px_all"] <= rmse
+    assert result["identity_swaps"] <= swaps
+    assert result["detection_rate"] >= detection
+
+
+@pytest.mark.parametrize("name", ["clean", "noisy"])
+def test_hidden_markers_reported_are_where_they_are(name):
+    # markers the truth calls hidden (< 1/2 of the disc shows) and that are still reported
+    # lie within a few px of their true place: a half-hidden sticker, not a misplaced one
+    result = _result(name)
+    assert result["hidden_misplaced"] <= 0.1 * max(result["false_detections"], 1)
+
+
+@pytest.mark.xfail(reason="goal not reached: partly hidden stickers bias their centroid",
+                   strict=False)
+@pytest.mark.parametrize("name, goal", [("clean", 0.15), ("noisy", 0.5)])
+def test_goal_rmse(name, goal):
+    assert _result(name)["rmse_px_all"] <= goal
+
+
+@pytest.mark.xfail(reason="goal not reached on every session", strict=False)
+@pytest.mark.parametrize("name", ["clean", "noisy", "hard"])
+def test_goal_no_swaps_and_occluded_lost(name):
+    result = _result(name)
+    assert result["identity_swaps"] == 0 and result["false_detections"] == 0
