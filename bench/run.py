@@ -9,7 +9,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import bench_deform  # noqa: E402
 import bench_interp  # noqa: E402
+import bench_pipeline  # noqa: E402
 import bench_render  # noqa: E402
+import bench_synth  # noqa: E402
+import bench_track  # noqa: E402
 
 
 def main() -> None:
@@ -19,6 +22,9 @@ def main() -> None:
     lines += bench_interp.main()
     lines += [""] + bench_deform.main()
     lines += [""] + bench_render.main()
+    lines += [""] + bench_synth.main()
+    lines += [""] + bench_track.main()
+    lines += [""] + bench_pipeline.main()
     lines += ["", f"Total benchmark time {time.perf_counter() - started:.1f} s."]
     out = Path(__file__).resolve().parent / "out"
     out.mkdir(exist_ok=True)

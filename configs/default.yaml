@@ -8,9 +8,10 @@ track:  # Marker tracking in video (`lipanim track`, SPEC §1 step 1).
   min_value: 0.15  # least HSV value (brightness) of a sticker pixel (0 … 1)
   min_area: 6.0  # smallest sticker blob (px², full resolution)
   max_area: 5000.0  # largest sticker blob (px², full resolution)
-  start_frames: 30  # frames searched from the start for one showing all 16 markers (to label them)
-  gate: 0.6  # assignment gate: largest jump from the prediction, as a fraction of the median nearest-marker distance at labelling
-  min_area_ratio: 0.5  # a blob below this fraction of its marker's usual area (partly hidden), or above its inverse (merged), is reported lost
+  start_frames: 150  # frames searched from the start for one showing all 16 markers (to label them)
+  gate: 0.25  # largest distance of a refined marker from its (aligned) prediction, as a fraction of the median nearest-marker distance at labelling
+  reacquire_gate: 0.4  # the same for a lost marker coming back (predicted from the others)
+  min_area_ratio: 0.5  # a marker showing less than this fraction of its usual area (partly hidden) is reported lost
   stride: 0  # blob detection on every n-th pixel (centres are then refined at full resolution); 0 = 2 for stickers of radius >= 3.5 px, else 1
   smooth: 0  # centred Savitzky-Golay smoothing window (frames, degree 2; no lag); 0 = off
 
@@ -52,4 +53,36 @@ render:  # Preview rendering (`lipanim render`): offscreen GL, H.264 MP4.
   light: 3.0  # key light intensity (from above the camera)
   ambient: 0.35  # ambient light intensity (>= 0)
   crf: 18  # H.264 quality: 0 lossless … 51 worst (libx264 crf)
+  preset: medium  # libx264 speed preset (slower = smaller file)
+
+synth:  # Synthetic helmet-camera sessions with ground truth (`lipanim synth`, SPEC §8).
+  duration: 10.0  # length of the session (s)
+  seed: 0  # random seed (>= 0): the same seed gives the same session
+  fps: 30.0  # video frame rate (frames/s)
+  width: 640  # image width (px, even)
+  height: 480  # image height (px, even)
+  rate: 5.0  # speaking rate (syllables/s)
+  fast: false  # fast speech: the speaking rate times 1.8
+  extreme: false  # extreme mouth shapes mixed in: shout, hard pucker, wide grin, lips rolled in
+  fov_deg: 45.0  # horizontal field of view of the camera (degrees)
+  distance: 0.12  # camera distance from the mouth centre (m)
+  elevation_deg: 5.0  # camera direction above (+) or below (-) the face's forward axis (degrees)
+  azimuth_deg: 0.0  # camera direction towards the mouth's right corner outer_4 (+) or left (degrees)
+  marker_color: '#10e030'  # colour of the marker stickers (sRGB hex)
+  marker_radius: 0.0015  # radius of the round marker stickers (m)
+  skin: '#deab8f'  # colour of the face (sRGB hex)
+  background: '#202024'  # background colour (sRGB hex)
+  light: 3.0  # key light intensity (from above the camera)
+  ambient: 0.35  # ambient light intensity (>= 0)
+  msaa: 4  # multisample anti-aliasing samples per pixel (0 = off)
+  noise: false  # add Gaussian sensor noise (noise_sigma)
+  noise_sigma: 4.0  # sensor noise standard deviation (grey levels of 255)
+  blur: false  # motion blur: average blur_samples renders over the shutter
+  blur_shutter: 0.5  # exposure time as a fraction of the frame interval, centred on the frame time
+  blur_samples: 5  # renders averaged per blurred frame (odd)
+  flicker: false  # lighting flicker: brightness varies by flicker_amount
+  flicker_amount: 0.08  # largest relative brightness change of flicker
+  occlusion: false  # occluders (a finger, a microphone) cross the mouth now and then
+  occluders: 3  # number of occlusion events in the session
+  crf: 23  # H.264 quality: 0 lossless … 51 worst (libx264 crf)
   preset: medium  # libx264 speed preset (slower = smaller file)

@@ -34,14 +34,16 @@ class TrackConfig:
     min_area: float = _setting(6.0, "smallest sticker blob (px², full resolution)", above=0)
     max_area: float = _setting(5000.0, "largest sticker blob (px², full resolution)", above=0)
     start_frames: int = _setting(
-        30, "frames searched from the start for one showing all 16 markers (to label them)",
+        150, "frames searched from the start for one showing all 16 markers (to label them)",
         above=0)
     gate: float = _setting(
-        0.6, "assignment gate: largest jump from the prediction, as a fraction of the median "
-        "nearest-marker distance at labelling", above=0)
+        0.25, "largest distance of a refined marker from its (aligned) prediction, as a "
+        "fraction of the median nearest-marker distance at labelling", above=0)
+    reacquire_gate: float = _setting(
+        0.4, "the same for a lost marker coming back (predicted from the others)", above=0)
     min_area_ratio: float = _setting(
-        0.5, "a blob below this fraction of its marker's usual area (partly hidden), or above "
-        "its inverse (merged), is reported lost", above=0)
+        0.5, "a marker showing less than this fraction of its usual area (partly hidden) is "
+        "reported lost", above=0)
     stride: int = _setting(
         0, "blob detection on every n-th pixel (centres are then refined at full "
         "resolution); 0 = 2 for stickers of radius >= 3.5 px, else 1", above=-1)
@@ -154,6 +156,53 @@ class RenderConfig:
 
 
 @dataclass(frozen=True)
+class SynthConfig:
+    """Synthetic helmet-camera sessions with ground truth (`lipanim synth`, SPEC §8)."""
+
+    duration: float = _setting(10.0, "length of the session (s)", above=0)
+    seed: int = _setting(0, "random seed (>= 0): the same seed gives the same session",
+                         above=-1)
+    fps: float = _setting(30.0, "video frame rate (frames/s)", above=0)
+    width: int = _setting(640, "image width (px, even)", above=0)
+    height: int = _setting(480, "image height (px, even)", above=0)
+    rate: float = _setting(5.0, "speaking rate (syllables/s)", above=0)
+    fast: bool = _setting(False, "fast speech: the speaking rate times 1.8")
+    extreme: bool = _setting(
+        False, "extreme mouth shapes mixed in: shout, hard pucker, wide grin, lips rolled in")
+    fov_deg: float = _setting(45.0, "horizontal field of view of the camera (degrees)", above=0)
+    distance: float = _setting(0.12, "camera distance from the mouth centre (m)", above=0)
+    elevation_deg: float = _setting(
+        5.0, "camera direction above (+) or below (-) the face's forward axis (degrees)")
+    azimuth_deg: float = _setting(
+        0.0, "camera direction towards the mouth's right corner outer_4 (+) or left (degrees)")
+    marker_color: str = _setting("#10e030", "colour of the marker stickers (sRGB hex)")
+    marker_radius: float = _setting(0.0015, "radius of the round marker stickers (m)", above=0)
+    skin: str = _setting("#deab8f", "colour of the face (sRGB hex)")
+    background: str = _setting("#202024", "background colour (sRGB hex)")
+    light: float = _setting(3.0, "key light intensity (from above the camera)", above=0)
+    ambient: float = _setting(0.35, "ambient light intensity (>= 0)")
+    msaa: int = _setting(4, "multisample anti-aliasing samples per pixel (0 = off)", above=-1)
+    noise: bool = _setting(False, "add Gaussian sensor noise (noise_sigma)")
+    noise_sigma: float = _setting(4.0, "sensor noise standard deviation (grey levels of 255)")
+    blur: bool = _setting(False, "motion blur: average blur_samples renders over the shutter")
+    blur_shutter: float = _setting(
+        0.5, "exposure time as a fraction of the frame interval, centred on the frame time",
+        above=0)
+    blur_samples: int = _setting(5, "renders averaged per blurred frame (odd)", above=0)
+    flicker: bool = _setting(False, "lighting flicker: brightness varies by flicker_amount")
+    flicker_amount: float = _setting(0.08, "largest relative brightness change of flicker")
+    occlusion: bool = _setting(
+        False, "occluders (a finger, a microphone) cross the mouth now and then")
+    occluders: int = _setting(3, "number of occlusion events in the session", above=0)
+    crf: int = _setting(23, "H.264 quality: 0 lossless … 51 worst (libx264 crf)", above=-1)
+    preset: str = _setting(
+        "medium", "libx264 speed preset (slower = smaller file)",
+        choices=("ultrafast", "superfast", "veryfast", "faster", "fast", "medium", "slow",
+                 "slower", "veryslow"),
+    )
+
+
+@dataclass(frozen=True)
 class Config:
     """Every tunable of lipanim, by stage."""
 
@@ -164,6 +213,7 @@ class Config:
     deform: DeformConfig = field(default_factory=DeformConfig)
     animate: AnimateConfig = field(default_factory=AnimateConfig)
     render: RenderConfig = field(default_factory=RenderConfig)
+    synth: SynthConfig = field(default_factory=SynthConfig)
 
 
 def load_config(path: str | Path | None = None) -> Config:
