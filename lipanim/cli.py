@@ -141,15 +141,17 @@ def track_command(config, video_path, out_path):
 @click.option("--json", "as_json", is_flag=True, help="Print JSON instead of text.")
 def eval_command(config, tracks_path, truth_path, as_json):
     """Tracking accuracy against ground truth: RMSE per marker, swaps, detections."""
-    from lipanim.evaluate import align, evaluate, load_truth_2d, report_text
+    from lipanim.evaluate import evaluate, report_text
     from lipanim.files import dumps_json
     from lipanim.formats import load_tracks
+    from lipanim.quality import matched
+    from lipanim.session import load_truth
 
-    tracks, truth = load_tracks(tracks_path), load_truth_2d(truth_path)
-    a, b = align(tracks.times, truth.times, tracks.fps)
+    tracks, truth = load_tracks(tracks_path), load_truth(truth_path)
+    a, b = matched(tracks.times, truth.times, tolerance=0.25 / truth.fps)
     if len(a) == 0:
         raise in_file(truth_path, f"no frame time in common with {tracks_path}")
-    result = evaluate(tracks.points[a], truth.points[b], truth.visible[b])
+    result = evaluate(tracks.points[a], truth.points2d[b], truth.visible[b])
     click.echo(dumps_json(result) if as_json else report_text(result), nl=False)
 
 

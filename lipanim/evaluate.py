@@ -6,67 +6,10 @@ Truth comes from a synthetic session's ``truth.json`` (``{"format": "lipanim.tru
 (SPEC §2), NaN where a tracker lost a marker.
 """
 
-from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
-from lipanim.errors import in_file
-from lipanim.files import read_json
 from lipanim.markers import MARKER_NAMES, N_MARKERS
-
-TRUTH_FORMAT = "lipanim.truth"
-
-
-@dataclass(frozen=True)
-class Truth2D:
-    """Image-space truth: ``fps``, ``times`` (T,) s, ``points`` (T, 16, 2) px, ``visible``
-    (T, 16) bool."""
-
-    fps: float
-    times: np.ndarray
-    points: np.ndarray
-    visible: np.ndarray
-
-
-def load_truth_2d(path: str | Path) -> Truth2D:
-    """Read the image-space part of a ``truth.json`` file."""
-    data = read_json(path)
-    if not isinstance(data, dict) or data.get("format") != TRUTH_FORMAT:
-        raise in_file(path, f"format must be {TRUTH_FORMAT!r}")
-    if data.get("version") != 1:
-        raise in_file(path, f"version {data.get('version')!r} is not supported (expected 1)")
-    if data.get("markers", list(MARKER_NAMES)) != list(MARKER_NAMES):
-        raise in_file(path, "markers must be outer_0 … outer_7, inner_0 … inner_7 in order")
-    fps = data.get("fps")
-    if isinstance(fps, bool) or not isinstance(fps, int | float) or not fps > 0:
-        raise in_file(path, f"fps must be a number > 0, got {fps!r}")
-    frames = data.get("frames")
-    if not isinstance(frames, list) or not frames:
-        raise in_file(path, "frames must be a non-empty list")
-    times, points, visible = [], [], []
-    for i, record in enumerate(frames):
-        try:
-            times.append(float(record["t"]))
-            p = np.array(record["points2d"], dtype=np.float64)
-            v = np.array(record.get("visible", [True] * N_MARKERS), dtype=bool)
-        except (KeyError, TypeError, ValueError):
-            raise in_file(path, f"frame {i}: needs t, points2d (16 × [x, y]) and visible") \
-                from None
-        if p.shape != (N_MARKERS, 2) or v.shape != (N_MARKERS,):
-            raise in_file(path, f"frame {i}: points2d must be 16 × [x, y], visible 16 bools")
-        points.append(p)
-        visible.append(v)
-    return Truth2D(fps=float(fps), times=np.array(times), points=np.stack(points),
-                   visible=np.stack(visible))
-
-
-def align(track_times: np.ndarray, truth_times: np.ndarray, fps: float):
-    """Indices (a, b) of frames present in both, matched by frame number round(t · fps)."""
-    a = np.rint(np.asarray(track_times) * fps).astype(np.int64)
-    b = np.rint(np.asarray(truth_times) * fps).astype(np.int64)
-    common, ia, ib = np.intersect1d(a, b, return_indices=True)
-    return ia, ib
 
 
 def evaluate(points: np.ndarray, truth: np.ndarray, visible: np.ndarray, *,

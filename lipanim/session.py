@@ -92,11 +92,12 @@ def load_truth(path: str | Path) -> Truth:
             raise in_file(path, f"{where}: expected an object with t, points3d, points2d, "
                           "visible")
         times.append(_number(path, _require(path, record, "t", where), f"{where} t"))
-        p3.append(_points(path, _require(path, record, "points3d", where), (N_MARKERS, 3),
-                          where, "points3d"))
+        # points3d and visible may be absent in truth from other generators (2D only)
+        p3.append(_points(path, record["points3d"], (N_MARKERS, 3), where, "points3d")
+                  if "points3d" in record else np.full((N_MARKERS, 3), np.nan))
         p2.append(_points(path, _require(path, record, "points2d", where), (N_MARKERS, 2),
                           where, "points2d"))
-        seen = _require(path, record, "visible", where)
+        seen = record.get("visible", [True] * N_MARKERS)
         if (not isinstance(seen, list) or len(seen) != N_MARKERS
                 or not all(isinstance(v, bool) for v in seen)):
             raise in_file(path, f"{where}: visible must be a list of {N_MARKERS} true/false")

@@ -218,4 +218,4 @@ def test_eval_rejects_bad_truth(run, tmp_path):
     truth = tmp_path / "truth.json"
     truth.write_text(json.dumps({"format": "lipanim.keys", "version": 1}))
     result = run("eval", tracks, "--truth", truth)
-    assert result.exit_code == 2 and "format must be 'lipanim.truth'" in result.stderr
+    assert result.exit_code == 2 and "expected 'lipanim.truth'" in result.stderr

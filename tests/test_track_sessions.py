@@ -11,7 +11,8 @@ import pytest
 from lipanim import track as tr
 from lipanim import video
 from lipanim.config import TrackConfig
-from lipanim.evaluate import evaluate, load_truth_2d
+from lipanim.evaluate import evaluate
+from lipanim.session import load_truth
 
 SESSIONS = Path(__file__).resolve().parents[1] / "data" / "sample_sessions"
 # name: (largest RMSE px, largest number of identity swaps, least detection rate)
@@ -24,10 +25,10 @@ def _result(name: str) -> dict:
     if not (folder / "video.mp4").exists() or not (folder / "truth.json").exists():
         pytest.skip(f"no sample session {folder}")
     if name not in _cache:
-        truth = load_truth_2d(folder / "truth.json")
+        truth = load_truth(folder / "truth.json")
         points, _ = tr.track(video.read_frames(folder / "video.mp4"), config=TrackConfig())
-        n = min(len(points), len(truth.points))
-        _cache[name] = evaluate(points[:n], truth.points[:n], truth.visible[:n])
+        n = min(len(points), len(truth.points2d))
+        _cache[name] = evaluate(points[:n], truth.points2d[:n], truth.visible[:n])
     return _cache[name]
 
 
