@@ -25,6 +25,7 @@ from lipanim import synth
 from lipanim.config import SynthConfig
 from lipanim.errors import InputError
 from lipanim.markers import N_MARKERS, OUTER
+from lipanim.progress import progress as progress_bar
 
 DISC_SEGMENTS = 24
 DISC_LIFT = 1e-4  # m: stickers sit this far off the skin (no z-fighting with it)
@@ -510,7 +511,7 @@ def write_session(folder, config, model, rig, *, note: str = "", progress: bool 
     _fill_fresh_memory()
     with video.mp4_writer(session.video_path, fps=cfg.fps, width=cfg.width, height=cfg.height,
                           crf=cfg.crf, preset=cfg.preset) as writer, \
-            _progress(progress, len(times), "synth") as advance:
+            progress_bar(progress, len(times), "synth") as advance:
         for frame in capture(model, rig, cfg):
             writer.write(frame.image)
             records.append(frame)
@@ -551,30 +552,6 @@ def _shown(path) -> str:
         return str(Path(path).resolve().relative_to(root))
     except ValueError:
         return str(path)
-
-
-class _progress:
-    """A rich progress bar on stderr (transient); a no-op when not wanted or not a terminal."""
-
-    def __init__(self, wanted: bool, total: int, label: str):
-        self._wanted, self._total, self._label, self._bar = wanted, total, label, None
-
-    def __enter__(self):
-        if self._wanted:
-            from rich.console import Console
-            from rich.progress import Progress
-
-            console = Console(stderr=True)
-            if console.is_terminal:
-                self._bar = Progress(console=console, transient=True)
-                self._bar.start()
-                task = self._bar.add_task(self._label, total=self._total)
-                return lambda: self._bar.advance(task)
-        return lambda: None
-
-    def __exit__(self, *exc):
-        if self._bar is not None:
-            self._bar.stop()
 
 
 def synthesize(out, config, model, *, progress: bool = False) -> int:

@@ -9,15 +9,14 @@ the exporter by extension and writes atomically. Arrays (metres, model space, SP
 
 import io
 import json
-import os
 import struct
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from lipanim.errors import in_file
+from lipanim.files import write_atomic
 
 SUFFIXES = (".usd", ".usda", ".usdc", ".glb", ".npz")
 
@@ -50,26 +49,12 @@ def check_suffix(path) -> str:
 
 def write(path, cache: PointCache) -> Path:
     """Write ``cache`` to ``path`` (type by extension), atomically."""
-    path = Path(path)
     suffix = check_suffix(path)
-    folder = path.parent if str(path.parent) else Path(".")
-    if not folder.is_dir():
-        raise in_file(path, f"output folder {folder} does not exist")
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=suffix, dir=folder)
-    os.close(fd)
-    try:
-        if suffix == ".npz":
-            Path(tmp).write_bytes(npz_bytes(cache))
-        elif suffix == ".glb":
-            Path(tmp).write_bytes(glb_bytes(cache))
-        else:
-            usd_stage(cache, tmp).GetRootLayer().Save()
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    if suffix == ".npz":
+        return write_atomic(path, npz_bytes(cache))
+    if suffix == ".glb":
+        return write_atomic(path, glb_bytes(cache))
+    return write_atomic(path, lambda tmp: usd_stage(cache, tmp).GetRootLayer().Save())
 
 
 # --- NPZ --------------------------------------------------------------------------------------

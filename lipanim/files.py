@@ -8,9 +8,11 @@ from pathlib import Path
 from lipanim.errors import in_file
 
 
-def write_atomic(path: str | os.PathLike, data: bytes | str) -> Path:
+def write_atomic(path: str | os.PathLike, data) -> Path:
     """Write ``data`` to ``path`` atomically: a temporary file in the same folder, then rename.
 
+    ``data``: bytes, str (UTF-8), or a function that writes the file at the temporary path it
+    is given (which keeps the extension of ``path``, for writers that go by it, like USD's).
     A failed or interrupted write leaves no partial file and never damages an existing one.
     """
     path = Path(path)
@@ -19,12 +21,16 @@ def write_atomic(path: str | os.PathLike, data: bytes | str) -> Path:
     folder = path.parent if str(path.parent) else Path(".")
     if not folder.is_dir():
         raise in_file(path, f"output folder {folder} does not exist")
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=folder)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix or ".tmp",
+                               dir=folder)
     try:
         with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
+            if not callable(data):
+                f.write(data)
+                f.flush()
+                os.fsync(f.fileno())
+        if callable(data):
+            data(Path(tmp))
         os.chmod(tmp, 0o644)
         os.replace(tmp, path)
     except BaseException:

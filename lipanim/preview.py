@@ -25,6 +25,7 @@ from lipanim.errors import InputError, in_file
 from lipanim.files import write_atomic
 from lipanim.formats import Tracks
 from lipanim.markers import INNER, OUTER
+from lipanim.progress import progress as progress_bar
 
 log = logging.getLogger("lipanim")
 
@@ -295,7 +296,7 @@ def write_preview(
     clock = _VideoClock(video.read_frames(video_path), info.fps) if info else None
     still = None
     with Preview(anim, cfg, with_video=info is not None, ring=ring) as preview, \
-            _progress(progress, count) as advance:
+            progress_bar(progress, count, "rendering") as advance:
         width, height = preview.size
 
         def frames():
@@ -326,27 +327,3 @@ def write_preview(
         ok, encoded = cv2.imencode(".png", cv2.cvtColor(still, cv2.COLOR_RGB2BGR))
         write_atomic(png, encoded.tobytes())
     return count
-
-
-class _progress:
-    """A rich progress bar on stderr (transient); a no-op when not wanted or not a terminal."""
-
-    def __init__(self, wanted: bool, total: int):
-        self._wanted, self._total, self._bar = wanted, total, None
-
-    def __enter__(self):
-        if self._wanted:
-            from rich.console import Console
-            from rich.progress import Progress
-
-            console = Console(stderr=True)
-            if console.is_terminal:
-                self._bar = Progress(console=console, transient=True)
-                self._bar.start()
-                task = self._bar.add_task("rendering", total=self._total)
-                return lambda: self._bar.advance(task)
-        return lambda: None
-
-    def __exit__(self, *exc):
-        if self._bar is not None:
-            self._bar.stop()

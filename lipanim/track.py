@@ -49,6 +49,7 @@ from lipanim.config import TrackConfig
 from lipanim.errors import in_file
 from lipanim.formats import Tracks
 from lipanim.markers import MARKER_NAMES, N_MARKERS, N_PER_CONTOUR
+from lipanim.progress import progress as progress_bar
 
 # Hue (degrees) of each marker colour's centre.
 HUES = {"red": 0.0, "yellow": 60.0, "green": 120.0, "cyan": 180.0, "blue": 240.0,
@@ -719,7 +720,7 @@ def track_video(path, config: TrackConfig = DEFAULTS, *, progress: bool = False)
     from lipanim import video
 
     info = video.probe(path)
-    with _progress(progress and info.frames > 300, info.frames) as advance:
+    with progress_bar(progress and info.frames > 300, info.frames, "tracking") as advance:
         try:
             points, confidence = track(video.read_frames(path), config=config,
                                        on_frame=advance)
@@ -728,27 +729,3 @@ def track_video(path, config: TrackConfig = DEFAULTS, *, progress: bool = False)
     return Tracks(video=str(path), fps=info.fps, image_size=(info.width, info.height),
                   times=np.arange(len(points)) / info.fps, points=points,
                   confidence=confidence)
-
-
-class _progress:
-    """A transient rich progress bar on stderr; a no-op when not wanted or not a terminal."""
-
-    def __init__(self, wanted: bool, total: int):
-        self._wanted, self._total, self._bar = wanted, total, None
-
-    def __enter__(self):
-        if self._wanted:
-            from rich.console import Console
-            from rich.progress import Progress
-
-            console = Console(stderr=True)
-            if console.is_terminal:
-                self._bar = Progress(console=console, transient=True)
-                self._bar.start()
-                task = self._bar.add_task("tracking", total=self._total or None)
-                return lambda: self._bar.advance(task)
-        return lambda: None
-
-    def __exit__(self, *exc):
-        if self._bar is not None:
-            self._bar.stop()
