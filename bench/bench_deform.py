@@ -15,7 +15,8 @@ from lipanim.face import load_model
 TEMPLATE = Path(__file__).resolve().parents[1] / "data" / "models" / "template.ply"
 
 
-def _best(f, repeat=3):
+def best(f, repeat: int = 3) -> float:
+    """The fastest of ``repeat`` runs of ``f()``, seconds."""
     times = []
     for _ in range(repeat):
         start = time.perf_counter()
@@ -30,14 +31,14 @@ def main() -> list[str]:
     rows = ["## Deformation (menpo3d template, 53,349 vertices)", "",
             "| step | time | rate | × baseline |", "|---|---|---|---|"]
     for weights in ("harmonic", "biharmonic"):
-        s = _best(lambda w=weights: deform.bind(v, f, ids, weights=w), repeat=2)
+        s = best(lambda w=weights: deform.bind(v, f, ids, weights=w), repeat=2)
         rows.append(f"| bind, {weights} weights | {s:.2f} s | | |")
     rig = deform.bind(v, f, ids)
     frames = 300
     markers = synth.lip_motion(np.arange(frames) / 30.0, rest=model.rest_markers, seed=0)
     rest32 = v.astype(np.float32)
-    base = _best(lambda: np.broadcast_to(rest32, (frames,) + v.shape).copy())
-    s = _best(lambda: deform.deform(rig, v, markers))
+    base = best(lambda: np.broadcast_to(rest32, (frames,) + v.shape).copy())
+    s = best(lambda: deform.deform(rig, v, markers))
     rows.append(f"| numpy copy of {frames} frames (baseline) | {base * 1000:.1f} ms | "
                 f"{frames / base:,.0f} frames/s | 1.0 |")
     rows.append(f"| apply ({len(rig.moving)} moving vertices) | {s * 1000:.1f} ms | "

@@ -7,10 +7,10 @@ taken from (the truth stays clean). Speed: 16 markers × 10 min at 120 fps outpu
 """
 
 import json
-import time
 from pathlib import Path
 
 import numpy as np
+from bench_deform import best
 from scipy.interpolate import CubicSpline
 
 from lipanim import interp, synth
@@ -105,14 +105,6 @@ def speed_table() -> list[str]:
     t = interp.output_times(0.0, 600.0, 120.0)
     key_x = synth.lip_motion(key_t, seed=0)
     key_v = interp.central_velocities(key_t, key_x)
-
-    def best(f, repeat=3):
-        times = []
-        for _ in range(repeat):
-            start = time.perf_counter()
-            f()
-            times.append(time.perf_counter() - start)
-        return min(times)
 
     def lerp():  # baseline: linear interpolation, the least any method must do
         seg = np.clip(np.searchsorted(key_t, t, side="right") - 1, 0, len(key_t) - 2)
