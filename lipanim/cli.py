@@ -217,7 +217,7 @@ def bind_command(config, mesh_path, markers_path, model_units, out_path):
 @click.option("--fps", type=float, help="Output frame rate (default: the animation's own).")
 def render_command(config, anim_path, out_path, video_path, tracks_path, png_path, frame,
                    width, height, fps):
-    """Render an animation (NPZ) to an MP4 preview and/or a PNG still."""
+    """Render an animation (NPZ, USD or GLB) to an MP4 preview and/or a PNG still."""
     from lipanim.animation import load_animation
     from lipanim.formats import load_tracks
     from lipanim.preview import write_preview

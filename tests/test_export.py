@@ -176,3 +176,19 @@ def test_animate_bad_inputs_leave_existing_outputs_untouched(run, tmp_path, keys
         assert len(result.stderr.strip().splitlines()) == 1
     assert keep.read_bytes() == b"precious"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["keep.glb", "keys.json", "t.json"]
+
+
+@pytest.mark.parametrize("name", ["lips.usdc", "lips.usda", "lips.glb"])
+def test_render_reads_every_point_cache_lipanim_writes(animated, name, run, tmp_path):
+    from lipanim.animation import load_animation
+
+    folder, npz = animated
+    anim = load_animation(folder / name)
+    assert np.abs(anim.points - npz["points"]).max() <= 1e-6
+    np.testing.assert_allclose(anim.times, npz["times"] - npz["times"][0], atol=1e-6)
+    if name != "lips.glb":  # glTF carries no marker or muscle channels
+        np.testing.assert_allclose(anim.markers, npz["markers"], atol=1e-6)
+        assert anim.nodes.shape == npz["nodes"].shape
+    still = tmp_path / "still.png"
+    result = run("render", folder / name, "--png", still, "--frame", 5)
+    assert result.exit_code == 0 and still.stat().st_size > 1000, result.stderr
