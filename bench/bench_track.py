@@ -21,7 +21,8 @@ import numpy as np
 from lipanim import track as tr
 from lipanim import video
 from lipanim.config import TrackConfig
-from lipanim.evaluate import evaluate, load_truth_2d
+from lipanim.evaluate import evaluate
+from lipanim.session import load_truth
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -60,9 +61,9 @@ def _rendered_sessions():
                             "--out", str(folder), "--duration", "3"], check=True)
         found.append(folder)
     for folder in found:
-        truth = load_truth_2d(folder / "truth.json")
+        truth = load_truth(folder / "truth.json")
         yield (f"rendered session {folder.relative_to(ROOT)}", folder / "video.mp4",
-               truth.points, truth.visible)
+               truth.points2d, truth.visible)
 
 
 def _opencv(kind: str, frames_bgr, truth, radius: float):
