@@ -56,6 +56,16 @@ def _header(path, data, expected_format: str) -> None:
         )
 
 
+def _read_with_fps(path, expected_format: str) -> tuple[dict, float]:
+    """A lipanim JSON file with a checked header and its ``fps`` (> 0)."""
+    data = read_json(path)
+    _header(path, data, expected_format)
+    fps = _number(path, _require(path, data, "fps", "file"), "fps")
+    if fps <= 0:
+        raise in_file(path, f"fps must be > 0, got {fps}")
+    return data, fps
+
+
 def _short(value) -> str:
     text = repr(value)
     return text if len(text) < 80 else text[:77] + "..."
@@ -161,11 +171,7 @@ def keys_json(keys: Keys) -> str:
 
 def load_traj(path: str | Path) -> Trajectory:
     """Read and validate a ``traj.json`` file (SPEC §6)."""
-    data = read_json(path)
-    _header(path, data, TRAJ_FORMAT)
-    fps = _number(path, _require(path, data, "fps", "file"), "fps")
-    if fps <= 0:
-        raise in_file(path, f"fps must be > 0, got {fps}")
+    data, fps = _read_with_fps(path, TRAJ_FORMAT)
     times = np.array(_require(path, data, "times", "file"), dtype=object)
     if times.ndim != 1 or len(times) < 1:
         raise in_file(path, "times must be a non-empty list of numbers")
@@ -210,11 +216,7 @@ class Tracks:
 
 def load_tracks(path: str | Path) -> Tracks:
     """Read and validate a ``tracks.json`` file (SPEC §6)."""
-    data = read_json(path)
-    _header(path, data, TRACKS_FORMAT)
-    fps = _number(path, _require(path, data, "fps", "file"), "fps")
-    if fps <= 0:
-        raise in_file(path, f"fps must be > 0, got {fps}")
+    data, fps = _read_with_fps(path, TRACKS_FORMAT)
     size = _require(path, data, "image_size", "file")
     if (not isinstance(size, list) or len(size) != 2
             or not all(isinstance(v, int) and not isinstance(v, bool) and v > 0 for v in size)):

@@ -29,14 +29,14 @@ import numpy as np
 
 from lipanim.config import Config, dump_yaml, load_config
 from lipanim.errors import in_file
-from lipanim.files import dumps_json, read_json, write_atomic
+from lipanim.files import dumps_json, write_atomic
 from lipanim.formats import (
     CameraFile,
     Keys,
     Tracks,
-    _header,
     _number,
     _points,
+    _read_with_fps,
     _require,
     camera_json,
     keys_json,
@@ -77,11 +77,7 @@ def truth_json(truth: Truth) -> str:
 
 def load_truth(path: str | Path) -> Truth:
     """Read and validate a ``truth.json`` file."""
-    data = read_json(path)
-    _header(path, data, TRUTH_FORMAT)
-    fps = _number(path, _require(path, data, "fps", "file"), "fps")
-    if fps <= 0:
-        raise in_file(path, f"fps must be > 0, got {fps}")
+    data, fps = _read_with_fps(path, TRUTH_FORMAT)
     records = _require(path, data, "frames", "file")
     if not isinstance(records, list) or not records:
         raise in_file(path, "frames must be a non-empty list")
