@@ -8,7 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from lipanim import deform, interp, lift, muscle
+from lipanim import deform, interp, lift, muscle, synth
 from lipanim.config import Config
 from lipanim.export import PointCache
 from lipanim.face import FaceModel
@@ -54,7 +54,12 @@ def motion_from_tracks(tracks: Tracks, model: FaceModel, config: Config, *,
     if len(tracks.times) < 2:
         raise ValueError("needs at least 2 tracked frames")
     pose = lift.calibrate(tracks.points, model.rest_markers, K, dist)
-    lifted = lift.lift(tracks.points, pose, model.rest_markers)
+    if config.animate.depth == "prior":
+        basis, spread = lip_motion_model(model.rest_markers)
+        lifted = lift.lift_with_prior(tracks.points, pose, model.rest_markers, basis, spread,
+                                      noise=config.animate.prior_noise)
+    else:
+        lifted = lift.lift(tracks.points, pose, model.rest_markers)
     lifted[:pose.frame] = np.nan  # before the rest frame nothing is calibrated
     times = tracks.times
     # a marker hidden at the rest frame (inner markers behind closed lips) is at rest there
@@ -70,6 +75,17 @@ def motion_from_tracks(tracks: Tracks, model: FaceModel, config: Config, *,
         half_window=cfg.dense_half_window, order=cfg.dense_order)
     return Motion(times[index], filled[index], velocities, "dense", dense_t=times,
                   dense_x=lifted, pose=pose)
+
+
+def lip_motion_model(rest_markers: np.ndarray, *, seeds: int = 12) -> tuple[np.ndarray,
+                                                                             np.ndarray]:
+    """The linear lip-motion model of ``lift.lift_with_prior`` for a face: principal
+    components of synthetic speech on its rest markers (``lipanim.synth``: the muscle
+    controls of the paper's Fig. 7; ordinary, fast and extreme speech, 12 × 20 s)."""
+    times = np.arange(0.0, 20.0, 1 / 30)
+    examples = [synth.lip_motion(times, rest=rest_markers, seed=1000 + s, extreme=s % 3 == 1,
+                                 fast=s % 3 == 2) - rest_markers for s in range(seeds)]
+    return lift.motion_basis(np.concatenate(examples))
 
 
 def interpolate_motion(motion: Motion, config: Config, fps: float) -> tuple[np.ndarray,

@@ -125,6 +125,12 @@ class AnimateConfig:
         8.0, "keyframes per second sampled from tracks (the paper's 8)", above=0)
     fov_deg: float = _setting(
         40.0, "horizontal field of view (degrees) assumed when no --camera is given", above=0)
+    depth: str = _setting(
+        "prior", "depth of lifted markers: prior (a linear lip-motion model fitted to each "
+        "frame) or camera (each marker keeps its rest depth)", choices=("prior", "camera"))
+    prior_noise: float = _setting(
+        0.0005, "depth prior: tracking noise at the face (m) against the model's spread",
+        above=0)
 
 
 @dataclass(frozen=True)

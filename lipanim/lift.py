@@ -135,3 +135,57 @@ def key_frames(times: np.ndarray, key_rate: float) -> np.ndarray:
     left = right - 1
     nearest = np.where(np.abs(times[left] - ideal) <= np.abs(times[right] - ideal), left, right)
     return np.unique(np.append(nearest, len(times) - 1))
+
+
+def motion_basis(displacements: np.ndarray, *, energy: float = 0.999) -> tuple[np.ndarray,
+                                                                                np.ndarray]:
+    """A linear lip-motion model from example marker displacements (N, 16, 3) m.
+
+    Returns ``basis`` (k, 16, 3), orthonormal, and ``spread`` (k,) m, the RMS coefficient of
+    the examples along each; k is the fewest components holding ``energy`` of their sum of
+    squares. Not centred: zero coefficients are the rest pose.
+    """
+    flat = displacements.reshape(len(displacements), -1)
+    _, singular, vt = np.linalg.svd(flat, full_matrices=False)
+    share = np.cumsum(singular ** 2) / np.sum(singular ** 2)
+    k = int(np.searchsorted(share, energy) + 1)
+    return vt[:k].reshape(k, N_MARKERS, 3), singular[:k] / np.sqrt(len(flat))
+
+
+def lift_with_prior(points2d: np.ndarray, pose: Pose, rest_markers: np.ndarray,
+                    basis: np.ndarray, spread: np.ndarray, *,
+                    noise: float = 5e-4) -> np.ndarray:
+    """3D markers (T, 16, 3) m from tracked points with a linear lip-motion model for depth.
+
+    Per frame, the coefficients x (k,) of ``basis`` (k, 16, 3) minimise
+    Σ_visible |distance of rest_j + (B x)_j from its ray|² / noise² + Σ (x_c / spread_c)²
+    (a Gaussian prior; ``noise`` m is the tracking noise seen at the face). A tracked marker
+    is then the point of its ray nearest to the model's point (so its 2D position is kept and
+    only its depth comes from the model); a lost one is the model's point.
+    """
+    import cv2
+
+    frames = len(points2d)
+    flat = points2d.reshape(-1, 1, 2).astype(np.float64)
+    valid = np.isfinite(flat[:, 0]).all(axis=1)
+    rays = np.full((len(flat), 3), np.nan)
+    if valid.any():
+        normalised = cv2.undistortPoints(flat[valid], pose.K, pose.dist)[:, 0]
+        rays[valid] = np.hstack([normalised, np.ones((len(normalised), 1))]) @ pose.R
+    rays = rays.reshape(frames, N_MARKERS, 3)
+    seen = np.isfinite(rays).all(axis=-1)  # (T, 16)
+    unit = np.where(seen[..., None], rays, 0.0)
+    unit /= np.maximum(np.linalg.norm(unit, axis=-1, keepdims=True), 1e-300)
+    # distance from the ray of a point P: |(I − u uᵀ)(P − C)|; the projector is symmetric
+    projector = np.eye(3) - unit[..., :, None] * unit[..., None, :]  # (T, 16, 3, 3)
+    projector *= seen[..., None, None]
+    offset = rest_markers - pose.centre  # (16, 3)
+    # normal equations: (Σ Bᵀ P B / σ² + diag(1/s²)) x = −Σ Bᵀ P (rest − C) / σ²
+    pb = np.einsum("tmij,kmj->tmik", projector, basis)  # (T, 16, 3, k)
+    lhs = np.einsum("kmi,tmil->tkl", basis, pb) / noise ** 2 + np.diag(1.0 / spread ** 2)
+    rhs = -np.einsum("tmik,mi->tk", pb, offset) / noise ** 2
+    coefficients = np.linalg.solve(lhs, rhs[..., None])[..., 0]  # (T, k)
+    model = rest_markers + np.einsum("tk,kmi->tmi", coefficients, basis)
+    along = np.einsum("tmi,tmi->tm", model - pose.centre, unit)
+    on_ray = pose.centre + along[..., None] * unit
+    return np.where(seen[..., None], on_ray, model)
