@@ -40,6 +40,8 @@ animate:  # `lipanim animate`: keyframes, output rate, camera (SPEC ยง1 steps 2โ
   fps: 30.0  # output frame rate of the point caches (frames/s)
   key_rate: 8.0  # keyframes per second sampled from tracks (the paper's 8)
   fov_deg: 40.0  # horizontal field of view (degrees) assumed when no --camera is given
+  depth: prior  # depth of lifted markers: prior (a linear lip-motion model fitted to each frame) or camera (each marker keeps its rest depth)
+  prior_noise: 0.0005  # depth prior: tracking noise at the face (m) against the model's spread
 
 render:  # Preview rendering (`lipanim render`): offscreen GL, H.264 MP4.
   width: 640  # width of each panel (px, even)
