@@ -22,7 +22,7 @@ $(NODE_STAMP): package.json package-lock.json
 
 install: $(STAMP) $(NODE_STAMP) ## create .venv, install lipanim, its test tools and the glTF validator
 
-demo: $(STAMP) ## run the pipeline on the bundled sample into demo_out/
+demo: $(STAMP) ## the main job on the bundled clean session: track, animate, USD + GLB, preview -> demo_out/
 	$(BIN)/lipanim demo --out demo_out
 
 test: $(STAMP) $(NODE_STAMP) lint ## lint, then run every test
