@@ -56,9 +56,10 @@ def _header(path, data, expected_format: str) -> None:
         )
 
 
-def _read_with_fps(path, expected_format: str) -> tuple[dict, float]:
-    """A lipanim JSON file with a checked header and its ``fps`` (> 0)."""
-    data = read_json(path)
+def _read_with_fps(path, expected_format: str, data=None) -> tuple[dict, float]:
+    """A lipanim JSON file (or its already parsed ``data``) with a checked header and its
+    ``fps`` (> 0)."""
+    data = read_json(path) if data is None else data
     _header(path, data, expected_format)
     fps = _number(path, _require(path, data, "fps", "file"), "fps")
     if fps <= 0:
@@ -95,9 +96,9 @@ def _number(path, value, where: str) -> float:
     return float(value)
 
 
-def load_keys(path: str | Path) -> Keys:
-    """Read and validate a ``keys.json`` file (SPEC §6)."""
-    data = read_json(path)
+def load_keys(path: str | Path, data=None) -> Keys:
+    """Read and validate a ``keys.json`` file (SPEC §6); ``data``: its parsed JSON, if read."""
+    data = read_json(path) if data is None else data
     _header(path, data, KEYS_FORMAT)
     if data.get("units", "m") != "m":
         raise in_file(path, f"units must be 'm' (metres), got {data.get('units')!r}")
@@ -214,9 +215,9 @@ class Tracks:
     confidence: np.ndarray
 
 
-def load_tracks(path: str | Path) -> Tracks:
-    """Read and validate a ``tracks.json`` file (SPEC §6)."""
-    data, fps = _read_with_fps(path, TRACKS_FORMAT)
+def load_tracks(path: str | Path, data=None) -> Tracks:
+    """Read and validate a ``tracks.json`` file (SPEC §6); ``data``: its parsed JSON, if read."""
+    data, fps = _read_with_fps(path, TRACKS_FORMAT, data)
     size = _require(path, data, "image_size", "file")
     if (not isinstance(size, list) or len(size) != 2
             or not all(isinstance(v, int) and not isinstance(v, bool) and v > 0 for v in size)):

@@ -41,14 +41,18 @@ def animate_file(input_path, model: FaceModel, config: Config, outputs: list, *,
         export.check_suffix(out)
         if not Path(out).parent.is_dir() and str(Path(out).parent):
             raise in_file(out, f"output folder {Path(out).parent} does not exist")
-    kind = _input_kind(input_path)
+    data = read_json(input_path)
+    kind = data.get("format") if isinstance(data, dict) else None
+    if kind not in ("lipanim.keys", "lipanim.tracks"):
+        raise in_file(input_path, f"format is {kind!r}; animate reads lipanim.tracks or "
+                                  "lipanim.keys")
     cfg = config.animate
     try:
         if kind == "lipanim.keys":
-            motion = animate.motion_from_keys(load_keys(input_path), model, config,
+            motion = animate.motion_from_keys(load_keys(input_path, data), model, config,
                                               relative=relative)
         else:
-            tracks = load_tracks(input_path)
+            tracks = load_tracks(input_path, data)
             if camera_path:
                 camera = load_camera(camera_path)
                 if camera.image_size != tracks.image_size:
@@ -71,11 +75,3 @@ def animate_file(input_path, model: FaceModel, config: Config, outputs: list, *,
              len(times), cfg.fps, model.path.name, time.perf_counter() - started,
              ", ".join(str(p) for p in written))
     return AnimateResult(cache=cache, motion=motion, rig=rig, outputs=written)
-
-
-def _input_kind(path) -> str:
-    data = read_json(path)
-    kind = data.get("format") if isinstance(data, dict) else None
-    if kind not in ("lipanim.keys", "lipanim.tracks"):
-        raise in_file(path, f"format is {kind!r}; animate reads lipanim.tracks or lipanim.keys")
-    return kind
