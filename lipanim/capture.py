@@ -17,6 +17,7 @@ at t = i / fps; images (H, W, 3) uint8 RGB.
 
 import math
 from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import numpy as np
@@ -508,9 +509,9 @@ def write_session(folder, config, model, rig, *, note: str = "", progress: bool 
     camera = camera_for(model, cfg)
     times = frame_times(cfg.duration, cfg.fps)
     records = []
-    _fill_fresh_memory()
-    with video.mp4_writer(session.video_path, fps=cfg.fps, width=cfg.width, height=cfg.height,
-                          crf=cfg.crf, preset=cfg.preset) as writer, \
+    with _fresh_memory_filled(), \
+            video.mp4_writer(session.video_path, fps=cfg.fps, width=cfg.width,
+                             height=cfg.height, crf=cfg.crf, preset=cfg.preset) as writer, \
             progress_bar(progress, len(times), "synth") as advance:
         for frame in capture(model, rig, cfg):
             writer.write(frame.image)
@@ -525,8 +526,10 @@ def write_session(folder, config, model, rig, *, note: str = "", progress: bool 
     return len(records)
 
 
-def _fill_fresh_memory() -> None:
-    """Make glibc fill every new heap block with one byte value (mallopt M_PERTURB).
+@contextmanager
+def _fresh_memory_filled():
+    """While inside, glibc fills every new heap block with one byte value (mallopt
+    M_PERTURB); the setting is switched off again on the way out.
 
     The encoder stack (libx264 through libavcodec) reads some bytes it never wrote (row and
     buffer padding); in a process whose heap has been busy (rendering) their contents vary,
@@ -540,7 +543,12 @@ def _fill_fresh_memory() -> None:
         libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
         libc.mallopt(-6, 0x5A)  # M_PERTURB
     except (OSError, AttributeError):
-        pass
+        libc = None
+    try:
+        yield
+    finally:
+        if libc is not None:
+            libc.mallopt(-6, 0)
 
 
 def _shown(path) -> str:
