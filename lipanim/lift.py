@@ -85,6 +85,20 @@ def _solve_pnp(image_points, rest_markers, K, dist, frame: int) -> Pose:
     return Pose(K=K, dist=dist, R=R, t=tvec.ravel(), rms=rms, frame=frame)
 
 
+def pixel_rays(points2d: np.ndarray, pose: Pose) -> np.ndarray:
+    """Ray directions (T, 16, 3) in model space (not normalised) through pixels (T, 16, 2),
+    lens distortion removed; NaN where a point is lost."""
+    import cv2
+
+    flat = points2d.reshape(-1, 1, 2).astype(np.float64)
+    valid = np.isfinite(flat[:, 0]).all(axis=1)
+    rays = np.full((len(flat), 3), np.nan)
+    if valid.any():
+        normalised = cv2.undistortPoints(flat[valid], pose.K, pose.dist)[:, 0]
+        rays[valid] = np.hstack([normalised, np.ones((len(normalised), 1))]) @ pose.R  # Rᵀd
+    return rays.reshape(points2d.shape[:-1] + (3,))
+
+
 def lift(points2d: np.ndarray, pose: Pose, rest_markers: np.ndarray) -> np.ndarray:
     """3D markers (T, 16, 3) m: each pixel's ray cut with the plane through its rest marker
     facing the camera (the marker keeps its rest depth along the optical axis).
@@ -95,17 +109,7 @@ def lift(points2d: np.ndarray, pose: Pose, rest_markers: np.ndarray) -> np.ndarr
     the mouth corners, the mouth-axis plane gives 2.2 mm.
     """
     normals = np.broadcast_to(pose.R[2], rest_markers.shape)  # optical axis in model space
-    import cv2
-
-    frames = len(points2d)
-    flat = points2d.reshape(-1, 1, 2).astype(np.float64)
-    valid = np.isfinite(flat[:, 0]).all(axis=1)
-    rays = np.full((len(flat), 3), np.nan)
-    if valid.any():
-        normalised = cv2.undistortPoints(flat[valid], pose.K, pose.dist)[:, 0]
-        camera_rays = np.hstack([normalised, np.ones((len(normalised), 1))])
-        rays[valid] = camera_rays @ pose.R  # to model space: R^T d
-    rays = rays.reshape(frames, N_MARKERS, 3)
+    rays = pixel_rays(points2d, pose)
     centre = pose.centre
     along = np.einsum("mi,mi->m", rest_markers - centre, normals) / np.einsum(
         "tmi,mi->tm", rays, normals)
@@ -163,16 +167,7 @@ def lift_with_prior(points2d: np.ndarray, pose: Pose, rest_markers: np.ndarray,
     is then the point of its ray nearest to the model's point (so its 2D position is kept and
     only its depth comes from the model); a lost one is the model's point.
     """
-    import cv2
-
-    frames = len(points2d)
-    flat = points2d.reshape(-1, 1, 2).astype(np.float64)
-    valid = np.isfinite(flat[:, 0]).all(axis=1)
-    rays = np.full((len(flat), 3), np.nan)
-    if valid.any():
-        normalised = cv2.undistortPoints(flat[valid], pose.K, pose.dist)[:, 0]
-        rays[valid] = np.hstack([normalised, np.ones((len(normalised), 1))]) @ pose.R
-    rays = rays.reshape(frames, N_MARKERS, 3)
+    rays = pixel_rays(points2d, pose)
     seen = np.isfinite(rays).all(axis=-1)  # (T, 16)
     unit = np.where(seen[..., None], rays, 0.0)
     unit /= np.maximum(np.linalg.norm(unit, axis=-1, keepdims=True), 1e-300)
