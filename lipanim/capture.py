@@ -29,7 +29,7 @@ from lipanim.markers import N_MARKERS, OUTER
 from lipanim.progress import progress as progress_bar
 
 DISC_SEGMENTS = 24
-DISC_LIFT = 1e-4  # m: stickers sit this far off the skin (no z-fighting with it)
+STICKER_PULL = 2e-3  # m: stickers drawn this much nearer the camera (along its rays)
 FINGER_COLOR = (0.80, 0.58, 0.47)  # sRGB: a finger, a little darker than the face
 MIC_COLOR = (0.16, 0.16, 0.18)  # a dark foam microphone
 MAX_DURATION = 3600.0  # s
@@ -154,70 +154,32 @@ def _tangents(normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 RINGS = (0.45, 0.8, 1.0)  # sticker vertex rings, as fractions of the radius
-SAMPLE_RINGS = (0, 1)  # rings (indices into RINGS) whose points measure coverage
+SAMPLE_RINGS = (0, 1, 2)  # rings (indices into RINGS) whose points measure coverage
 
 
 class Stickers:
-    """Round stickers on the skin at the marker vertices: flat discs that skin never cuts.
+    """Round stickers at the marker vertices: flat discs whose image is centred on the marker.
 
     Each sticker is a flat disc of ``radius`` m (centre + rings of ``segments`` points,
     :data:`RINGS`) in the tangent plane at its marker vertex (the area-weighted normal of the
-    deformed mesh), :data:`DISC_LIFT` off it: its image is an ellipse centred on the marker's
-    projection. Where the skin bulges in front of that plane (concave skin, e.g. the mouth
-    corners) a disc point is raised onto it. For that, every disc point is bound at rest to the
-    closest point of a triangle near its marker along the surface (never the other lip) and
-    facing the same way (within 60°), as barycentric coordinates; a point with no skin under
-    it (beyond the lip's edge) stays flat. ``vertices`` (V, 3) m, ``faces`` (F, 3),
-    ``marker_vertices`` (16,) ids.
+    deformed mesh). The disc is then moved towards the camera along the camera's rays (scaled
+    about the camera centre so that its centre comes :data:`STICKER_PULL` nearer): its image
+    is exactly the flat disc's, an ellipse centred on the marker's projection, and skin that
+    bulges less than that in front of the tangent plane (the mouth corners, the lips' inner
+    edges) cannot cut it. Nearer skin (the other lip, an occluder) still hides it.
+    ``marker_vertices`` (16,) ids into the mesh's vertices, ``faces`` (F, 3).
     """
 
-    def __init__(self, vertices: np.ndarray, faces: np.ndarray, marker_vertices: np.ndarray,
-                 *, radius: float, segments: int = DISC_SEGMENTS):
-        import trimesh
-        from scipy.sparse.csgraph import dijkstra
-
-        from lipanim.deform import edge_graph
-
-        vertices, faces = np.asarray(vertices, dtype=np.float64), np.asarray(faces)
-        ids = np.asarray(marker_vertices)
+    def __init__(self, faces: np.ndarray, marker_vertices: np.ndarray, *, radius: float,
+                 segments: int = DISC_SEGMENTS):
         self.per_sticker = 1 + len(RINGS) * segments
         self.segments = segments
-        normals = MarkerNormals(faces, ids)(vertices)
-        u, v = _tangents(normals)
         angle = 2 * np.pi * np.arange(segments) / segments
-        offsets = np.concatenate([[[0.0, 0.0]]] + [
+        self._offsets = np.concatenate([[[0.0, 0.0]]] + [
             fraction * radius * np.stack([np.cos(angle), np.sin(angle)], axis=1)
             for fraction in RINGS])  # (P, 2) in the tangent plane
-        reach = 4 * radius
-        distance = dijkstra(edge_graph(vertices, faces), indices=ids, limit=reach)  # (16, V)
-        corners, weights, on_skin = [], [], []
-        for j, vid in enumerate(ids):
-            near = faces[np.isfinite(distance[j][faces]).any(axis=1)]
-            tri = vertices[near]
-            face_normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-            face_normal /= np.maximum(np.linalg.norm(face_normal, axis=1, keepdims=True), 1e-30)
-            near = near[(face_normal @ normals[j] > 0.5) | (near == vid).any(axis=1)]
-            planar = vertices[vid] + offsets[:, :1] * u[j] + offsets[:, 1:] * v[j]  # (P, 3)
-            pairs = np.repeat(planar, len(near), axis=0)
-            triangles = np.tile(vertices[near], (len(planar), 1, 1))
-            closest = trimesh.triangles.closest_point(triangles, pairs)
-            gap = np.linalg.norm(closest - pairs, axis=1).reshape(len(planar), len(near))
-            best = gap.argmin(axis=1)
-            chosen = near[best]  # (P, 3)
-            point = closest.reshape(len(planar), len(near), 3)[np.arange(len(planar)), best]
-            bary = trimesh.triangles.points_to_barycentric(vertices[chosen], point)
-            bary[0] = (chosen[0] == vid).astype(float)  # the centre: exactly the marker
-            if not (chosen[0] == vid).any():
-                raise ValueError(f"marker vertex {vid} is in no triangle")
-            corners.append(chosen)
-            weights.append(bary)
-            on_skin.append(gap[np.arange(len(planar)), best] < 0.35 * radius)
-        self._corners = np.concatenate(corners)  # (16·P, 3)
-        self._weights = np.concatenate(weights)  # (16·P, 3)
-        self._on_skin = np.concatenate(on_skin)  # False: beyond an edge of the skin
-        self._ids = ids
-        self._offsets = offsets
-        self._normals = MarkerNormals(faces, ids)
+        self._ids = np.asarray(marker_vertices)
+        self._normals = MarkerNormals(faces, self._ids)
 
     def faces(self) -> np.ndarray:
         """Triangles of all 16 stickers, counter-clockwise seen from outside the skin."""
@@ -232,18 +194,19 @@ class Stickers:
         return (one[None] + self.per_sticker * np.arange(N_MARKERS)[:, None, None]).reshape(
             -1, 3)
 
-    def vertices(self, vertices: np.ndarray, *, lift: float = DISC_LIFT) -> np.ndarray:
-        """Sticker vertices (16·P, 3) m on the mesh at ``vertices`` (V, 3) m."""
+    def vertices(self, vertices: np.ndarray, camera_centre: np.ndarray, *,
+                 pull: float = STICKER_PULL) -> np.ndarray:
+        """Sticker vertices (16·P, 3) m on the mesh at ``vertices`` (V, 3) m, seen from a
+        camera at ``camera_centre`` (3,) m."""
         v = np.asarray(vertices, dtype=np.float64)
         normals = self._normals(v)  # (16, 3)
         u, w = _tangents(normals)
         centres = v[self._ids]
         flat = (centres[:, None] + self._offsets[None, :, :1] * u[:, None]
                 + self._offsets[None, :, 1:] * w[:, None])  # (16, P, 3)
-        skin = np.einsum("nk,nkd->nd", self._weights, v[self._corners]).reshape(flat.shape)
-        height = np.einsum("npd,nd->np", skin - centres[:, None], normals)  # skin above plane
-        height = np.where(self._on_skin.reshape(height.shape), np.maximum(height, 0.0), 0.0)
-        return (flat + (height + lift)[..., None] * normals[:, None]).reshape(-1, 3)
+        eye = np.asarray(camera_centre, dtype=np.float64)
+        scale = 1.0 - pull / np.linalg.norm(centres - eye, axis=1)  # (16,)
+        return (eye + (flat - eye) * scale[:, None, None]).reshape(-1, 3)
 
     def samples(self, sticker_vertices: np.ndarray) -> np.ndarray:
         """Points (16, S, 3) m of each sticker that measure how much of it shows: its centre
@@ -264,16 +227,13 @@ def facing(camera, points: np.ndarray, normals: np.ndarray) -> np.ndarray:
     return np.einsum("ij,ij->i", normals, to_camera) / np.linalg.norm(to_camera, axis=1)
 
 
-def coverage(camera, depth: np.ndarray, samples: np.ndarray, normals: np.ndarray,
-             present: np.ndarray | None = None) -> np.ndarray:
+def coverage(camera, depth: np.ndarray, samples: np.ndarray, normals: np.ndarray) -> np.ndarray:
     """Fraction (N,) of each sticker that shows, from the rendered ``depth`` (H, W) m.
 
     ``samples`` (N, S, 3) m from :meth:`Stickers.samples`, ``normals`` (N, 3). A sample shows when
     its pixel (nearest) is inside the image and nothing there is nearer the camera than the
     sample by more than a tolerance (0.3 mm plus the disc's depth change over a pixel); a
-    sticker facing away from the camera shows nothing. ``present`` (N, S) bool: False for
-    samples that do not lie where the flat sticker would (folded over an edge of the skin,
-    :attr:`Stickers.samples_on_skin`): they never count as showing.
+    sticker facing away from the camera shows nothing.
     """
     n, s, _ = samples.shape
     flat = samples.reshape(-1, 3)
@@ -291,8 +251,6 @@ def coverage(camera, depth: np.ndarray, samples: np.ndarray, normals: np.ndarray
     pixel = distance / camera.K[0, 0]  # m per px at the sticker
     tolerance = np.repeat(3e-4 + 0.75 * pixel * tan, s)
     shows = inside & (seen > 0) & (seen >= z - tolerance)
-    if present is not None:
-        shows &= np.asarray(present).ravel()
     return shows.reshape(n, s).mean(axis=1) * (cos > 0)
 
 
@@ -429,15 +387,20 @@ def motion(cfg: SynthConfig, rest_markers: np.ndarray, times: np.ndarray) -> np.
                             rate=cfg.rate, extreme=cfg.extreme, fast=cfg.fast)
 
 
-def capture(model, rig, cfg: SynthConfig) -> Iterator[Frame]:
+def capture(model, rig, cfg: SynthConfig, motion_at=None) -> Iterator[Frame]:
     """Render the session frame by frame. ``model`` a ``face.FaceModel``, ``rig`` its
-    ``deform.Rig``. Deterministic: the same inputs give the same frames."""
+    ``deform.Rig``; ``motion_at`` (times (T,) s → markers (T, 16, 3) m) moves the markers,
+    by default the session's synthetic speech (:func:`motion`). Deterministic: the same
+    inputs give the same frames."""
     from lipanim import render
     from lipanim.deform import deform
 
     camera = camera_for(model, cfg)
     times = frame_times(cfg.duration, cfg.fps)
     rest = model.rest_markers
+    if motion_at is None:
+        def motion_at(t):
+            return motion(cfg, rest, t)
     shutter = cfg.blur_shutter if cfg.blur else 0.0
     steps = cfg.blur_samples if cfg.blur and cfg.blur_samples > 1 else 1
     offsets = (np.linspace(-0.5, 0.5, steps) if steps > 1 else np.zeros(1)) * shutter / cfg.fps
@@ -448,8 +411,7 @@ def capture(model, rig, cfg: SynthConfig) -> Iterator[Frame]:
     events = occlusion_schedule(cfg.duration, cfg.occluders if cfg.occlusion else 0,
                                 seed=cfg.seed)
     normals_at = MarkerNormals(model.faces, model.marker_vertices)
-    decals = Stickers(model.vertices, model.faces, model.marker_vertices,
-                      radius=cfg.marker_radius)
+    decals = Stickers(model.faces, model.marker_vertices, radius=cfg.marker_radius)
     znear = min(0.01, 0.25 * cfg.distance)
     with render.MeshRenderer(
         model.faces, model.vertices, camera, color=render.parse_color(cfg.skin),
@@ -457,7 +419,7 @@ def capture(model, rig, cfg: SynthConfig) -> Iterator[Frame]:
         ambient=cfg.ambient, znear=znear, zfar=max(2.0, 20 * cfg.distance),
     ) as renderer:
         stickers = renderer.add_mesh(
-            decals.faces(), decals.vertices(model.vertices),
+            decals.faces(), decals.vertices(model.vertices, camera.centre),
             color=render.parse_color(cfg.marker_color), emissive=0.45, double_sided=False)
         occluders = {}
         for kind, (vertices, mesh_faces) in occluder_meshes().items():
@@ -466,12 +428,12 @@ def capture(model, rig, cfg: SynthConfig) -> Iterator[Frame]:
             renderer.set_mesh(occluders[kind][0], None)
         for i, t in enumerate(times):
             sub_t = t + offsets
-            markers = motion(cfg, rest, sub_t)  # (steps, 16, 3)
+            markers = motion_at(sub_t)  # (steps, 16, 3)
             total = np.zeros((cfg.height, cfg.width, 3))
             for k in range(steps):
                 vertices = deform(rig, model.vertices, markers[k])[0]
                 normals = normals_at(vertices)
-                sticker_vertices = decals.vertices(vertices)
+                sticker_vertices = decals.vertices(vertices, camera.centre)
                 renderer.set_mesh(stickers, sticker_vertices)
                 for kind, (handle, rest_vertices) in occluders.items():
                     placed = [occluder_position(e, sub_t[k], rest) for e in events
@@ -497,10 +459,12 @@ def capture(model, rig, cfg: SynthConfig) -> Iterator[Frame]:
 # --- the session folder (I/O) -----------------------------------------------------------------
 
 
-def write_session(folder, config, model, rig, *, note: str = "", progress: bool = False) -> int:
+def write_session(folder, config, model, rig, *, note: str = "", progress: bool = False,
+                  motion_at=None) -> int:
     """Capture the session of ``config.synth`` into ``folder`` (a ``session.Session`` folder,
-    which must exist): video.mp4, truth.json, camera.json, session.yaml. Returns the number
-    of frames. The video is written first (atomically); nothing else if it fails."""
+    which must exist): video.mp4, truth.json, camera.json, session.yaml. ``motion_at`` as in
+    :func:`capture`. Returns the number of frames. The video is written first (atomically);
+    nothing else if it fails."""
     from lipanim import video
     from lipanim.session import Session, Truth, camera_file
 
@@ -513,7 +477,7 @@ def write_session(folder, config, model, rig, *, note: str = "", progress: bool 
             video.mp4_writer(session.video_path, fps=cfg.fps, width=cfg.width,
                              height=cfg.height, crf=cfg.crf, preset=cfg.preset) as writer, \
             progress_bar(progress, len(times), "synth") as advance:
-        for frame in capture(model, rig, cfg):
+        for frame in capture(model, rig, cfg, motion_at):
             writer.write(frame.image)
             records.append(frame)
             advance()

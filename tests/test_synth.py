@@ -11,6 +11,7 @@ import pytest
 
 from lipanim import capture, synth
 from lipanim.config import Config, SynthConfig, load_config
+from lipanim.deform import deform
 from lipanim.errors import InputError
 from lipanim.face import load_model
 from lipanim.rigging import rig_for
@@ -89,9 +90,31 @@ def test_stickers_appear_where_the_truth_says(template_model):
             if frame.coverage[j] < 1 or gap[j].min() < 3 * radius_px:
                 continue  # partly hidden, or its blob may merge with a neighbour's
             distance = np.linalg.norm(centroids - p[j], axis=1)
-            assert distance.min() <= 1.5, (frame.t, j, distance.min())
+            assert distance.min() <= 0.5, (frame.t, j, distance.min())
             matched += 1
     assert matched >= 5 * len(frames)
+
+
+def test_sticker_images_are_centred_on_the_markers(template_model):
+    """Each sticker's projected outline (its triangles' area centroid) is centred on the
+    marker's projection to well under the tracker's 0.15 px goal, at rest and in motion."""
+    model, rig = template_model
+    cfg = SynthConfig()
+    camera = capture.camera_for(model, cfg)
+    decals = capture.Stickers(model.faces, model.marker_vertices, radius=cfg.marker_radius)
+    faces = decals.faces().reshape(16, -1, 3) - (np.arange(16) * decals.per_sticker)[:, None,
+                                                                                      None]
+    times = np.linspace(0, 3, 7)
+    for markers in capture.motion(dataclasses.replace(cfg, extreme=True, duration=3.0),
+                                  model.rest_markers, times):
+        vertices = deform(rig, model.vertices, markers)[0]
+        points = decals.vertices(vertices, camera.centre).reshape(16, decals.per_sticker, 3)
+        for j in range(16):
+            tri = camera.project(points[j])[faces[j]]  # (F, 3, 2)
+            e1, e2 = tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
+            area = 0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
+            centroid = (area[:, None] * tri.mean(axis=1)).sum(axis=0) / area.sum()
+            assert np.linalg.norm(centroid - camera.project(markers[j:j + 1])[0]) < 0.08
 
 
 def test_hidden_markers_do_not_show(template_model):
