@@ -120,7 +120,7 @@ def shape_markers(rest: np.ndarray, controls: np.ndarray) -> np.ndarray:
     """Marker positions (T, 16, 3) m for control values (T, 7) on rest markers (16, 3) m.
 
     Displacements scale with the mouth's half-width; the jaw rotates the lower lip about a
-    pivot behind and below the mouth, so points move on arcs, not lines.
+    pivot behind and above the mouth, so it moves down and back on an arc.
     """
     rest = np.asarray(rest, dtype=np.float64)
     centre = rest[OUTER].mean(axis=0)
@@ -156,10 +156,12 @@ def shape_markers(rest: np.ndarray, controls: np.ndarray) -> np.ndarray:
     # lip press: inner lips meet, outer lips roll back a little
     y -= c["lip_press"] * inner * y
     z -= 0.002 * k * c["lip_press"] * (1.0 - inner)
-    # jaw: rotate about a pivot 45 mm below and 85 mm behind the mouth, lower lip most
+    # jaw: rotate about an effective pivot 15 mm above and 85 mm behind the mouth (the jaw
+    # joint's turn and forward glide together), lower lip most: opening moves it down and
+    # back, as the chin does (about 1 mm back for 3 mm down)
     weight = np.where(lower > 0, np.where(inner > 0, 1.0, 0.9), 0.0) + 0.45 * corner + 0.1 * upper
     angle = 0.2 * c["jaw_open"] * weight
-    py, pz = -0.045 * k, -0.085 * k
+    py, pz = 0.015 * k, -0.085 * k
     dy, dz = y - py, z - pz
     cos, sin = np.cos(angle), np.sin(angle)
     y, z = py + cos * dy - sin * dz, pz + sin * dy + cos * dz
