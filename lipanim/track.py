@@ -19,9 +19,11 @@ Per frame:
    ``linear_sum_assignment`` within a gate, then a robust affine fit), which absorbs the
    accelerations constant velocity misses (the jaw snapping open).
 4. **Refine** every marker at full resolution (:func:`refine_centres`: centroid of the
-   background-subtracted colour weight, linear in the sticker's pixel coverage, fenced off
-   from the neighbours by bisectors, with the cut-off cap of an overlapping neighbour added
-   back), jointly, twice: once from the predictions, once fenced only by the stickers found.
+   background-subtracted colour weight, linear in the sticker's pixel coverage, over its
+   image ellipse — a sticker seen at a slant is one, of the second moments measured
+   whenever it shows whole and apart — where a neighbour's ellipse covers a pixel more,
+   only this sticker's share of it), jointly, twice: once from the predictions, once with
+   only the stickers found sharing.
 5. **Validate**: a marker is reported lost rather than misplaced when it shows under
    ``min_area_ratio`` of its usual area (partly hidden), lost its contrast, moved more than
    the gate from its aligned prediction, is nearer another marker's prediction than its own,
@@ -55,6 +57,7 @@ from lipanim.progress import progress as progress_bar
 HUES = {"red": 0.0, "yellow": 60.0, "green": 120.0, "cyan": 180.0, "blue": 240.0,
         "magenta": 300.0}
 _FAR = 1e12
+OVERLAP_STEP = 1.4  # over-relaxation of the centroid step of overlapping stickers
 DEFAULTS = TrackConfig()
 
 
@@ -131,105 +134,135 @@ def detect_blobs(frame: np.ndarray, cfg: TrackConfig, *, roi=None, stride: int =
     return Blobs(centres=centres.astype(np.float64), areas=areas[keep])
 
 
+def circle_shapes(radii: np.ndarray) -> np.ndarray:
+    """(M, 2, 2) px²: the second moments of uniform discs of ``radii`` (M,) px (r²/4 · I)."""
+    return (np.asarray(radii, dtype=np.float64) ** 2 / 4.0)[:, None, None] * np.eye(2)
+
+
+def _ellipse_axes(shapes: np.ndarray) -> np.ndarray:
+    """(M, 2, 2): the symmetric A with {c + A z : |z| <= 1} the uniform ellipse whose second
+    moments are ``shapes`` (M, 2, 2) (A = 2 · shapes^½)."""
+    value, vector = np.linalg.eigh(shapes)
+    root = np.sqrt(np.maximum(value, 0.25))  # at least a 1 px wide ellipse
+    return 2.0 * np.einsum("mij,mj,mkj->mik", vector, root, vector)
+
+
 def refine_centres(
-    frame: np.ndarray, centres: np.ndarray, radii: np.ndarray, *, weights: np.ndarray,
+    frame: np.ndarray, centres: np.ndarray, shapes: np.ndarray, *, weights: np.ndarray,
     active: np.ndarray | None = None, iterations: int = 4, reach: float = 3.0,
     chroma: bool = False,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Sub-pixel centres (M, 2) px of stickers of radius ``radii`` (M,) px near ``centres``.
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Sub-pixel centres (M, 2) px of stickers near ``centres`` whose images are ellipses of
+    second moments ``shapes`` (M, 2, 2) px² (:func:`circle_shapes` for discs).
 
     Each sticker's weight is the colour projection (``weights``, see :func:`colour_weights`)
     minus its window border's median and 3 robust standard deviations of that border (skin
     texture, noise), clipped at 0: linear in the sticker's coverage of each pixel. Its
-    centre is the weight's centroid over a disc of radius + 1.5 px about the current centre
-    (radius + ``reach`` px on the first iteration), on the side of the bisectors nearer it
-    than any ``active`` (M,) other sticker; where two stickers overlap, the cap of the disc
-    that the bisector cuts off is added back analytically (equal discs). Iterated
-    ``iterations`` times, all stickers at once.
+    centre is the weight's centroid over its ellipse grown by 1 px (``reach`` px on the
+    first iteration) about the current centre. Stickers are one colour, so where two
+    overlap each is seen whole and the union shows: a pixel that an ``active`` (M,)
+    neighbour's ellipse covers more than this one's counts by this one's share (its
+    predicted coverage over the neighbour's), so a pixel of both counts fully to each and
+    one of the neighbour's alone not at all. Iterated ``iterations`` times, all stickers at
+    once, in windows about the starting ``centres``; overlapping ones step
+    :data:`OVERLAP_STEP` times their centroid's move (they pull each other along).
 
-    Returns centres (M, 2) px, visible areas (M,) px² (weight sum over its peak, plus the cut
-    caps) and peaks (M,) (the weight's top values: the sticker's contrast).
+    Returns centres (M, 2) px, visible areas (M,) px² (weight sum over its peak), peaks (M,)
+    (the weight's top values: the sticker's contrast), the measured second moments
+    (M, 2, 2) px² of what was counted, and the area (M,) px² it shares with its neighbours'
+    ellipses (0: apart, the moments are its own).
     """
     h, w = frame.shape[:2]
     c = np.asarray(centres, dtype=np.float64).copy()
-    radii = np.asarray(radii, dtype=np.float64)
+    shapes = np.asarray(shapes, dtype=np.float64)
     m = len(c)
     if m == 0:
-        return c, np.zeros(0), np.zeros(0)
+        return c, np.zeros(0), np.zeros(0), np.zeros((0, 2, 2)), np.zeros(0)
+    unit = np.linalg.inv(_ellipse_axes(shapes)).astype(np.float32)  # ellipse → unit disc
+    semi_major = np.sqrt(np.linalg.eigvalsh(shapes)[:, -1].clip(0.25)) * 2.0
     active = np.ones(m, dtype=bool) if active is None else np.asarray(active, dtype=bool)
     k = min(3, int(active.sum()))
-    area = peak = np.zeros(m)
-    # the colour weight, once, over the box that holds every window
-    span = int(math.ceil(radii.max() + max(reach, 1.5))) + 2 + 8
-    bx0 = int(np.clip(np.floor(c[:, 0].min()) - span, 0, w - 1))
-    by0 = int(np.clip(np.floor(c[:, 1].min()) - span, 0, h - 1))
-    bx1 = int(np.clip(np.ceil(c[:, 0].max()) + span + 1, 1, w))
-    by1 = int(np.clip(np.ceil(c[:, 1].max()) + span + 1, 1, h))
-    rgb = frame[by0:by1, bx0:bx1].reshape(-1, 3).astype(np.float32)
-    image = rgb @ weights
+    # one window per sticker about where it starts, holding every disc it is weighed over
+    half = int(math.ceil(semi_major.max() + reach + 1.5)) + 2
+    offsets = np.arange(-half, half + 1)
+    start = np.rint(c).astype(np.intp)
+    xs = np.clip(start[:, 0, None] + offsets, 0, w - 1)  # (M, K)
+    ys = np.clip(start[:, 1, None] + offsets, 0, h - 1)
+    rgb = frame[ys[:, :, None], xs[:, None, :]].astype(np.float32)  # (M, K, K, 3)
+    value = rgb @ weights
     if chroma:  # divide out shading: a sticker darker on one side still weighs evenly
-        image *= 128.0 / np.maximum(rgb.sum(axis=1) / 3.0, 16.0)
-    image = image.reshape(by1 - by0, bx1 - bx0)
+        value *= 128.0 / np.maximum(rgb.sum(axis=-1) / 3.0, 16.0)
+    border = np.concatenate(
+        [value[:, 0, :], value[:, -1, :], value[:, 1:-1, 0], value[:, 1:-1, -1]], axis=1)
+    mid = border.shape[1] // 2
+    background = np.partition(border, mid, axis=1)[:, mid]
+    spread = np.partition(np.abs(border - background[:, None]), mid, axis=1)[:, mid] * 1.4826
+    weight = np.maximum(value - (background + 3.0 * spread)[:, None, None], 0.0)
+    gx = xs.astype(np.float32)[:, None, :]  # (M, 1, K)
+    gy = ys.astype(np.float32)[:, :, None]  # (M, K, 1)
     for it in range(iterations):
-        grow = reach if it == 0 else 1.5
-        keep_r = radii + grow
-        half = int(math.ceil(radii.max() + grow)) + 2
-        offsets = np.arange(-half, half + 1)
-        ic = np.rint(c).astype(np.intp)
-        xs = np.clip(ic[:, 0, None] + offsets, bx0, bx1 - 1)  # (M, K)
-        ys = np.clip(ic[:, 1, None] + offsets, by0, by1 - 1)
-        value = image[(ys - by0)[:, :, None], (xs - bx0)[:, None, :]]  # (M, K, K)
-        border = np.concatenate(
-            [value[:, 0, :], value[:, -1, :], value[:, 1:-1, 0], value[:, 1:-1, -1]], axis=1)
-        mid = border.shape[1] // 2
-        background = np.partition(border, mid, axis=1)[:, mid]
-        deviation = np.abs(border - background[:, None])
-        spread = np.partition(deviation, mid, axis=1)[:, mid] * 1.4826
-        gx = xs.astype(np.float32)[:, None, :]
-        gy = ys.astype(np.float32)[:, :, None]
-        inside = (gx - c[:, 0, None, None]) ** 2 + (gy - c[:, 1, None, None]) ** 2 \
-            <= (keep_r ** 2)[:, None, None]
-        moment = np.zeros((m, 2))
-        cut = np.zeros(m)
+        grow = reach if it == 0 else 1.0
+        outside = _outside(gx, gy, c, unit)  # (M, K, K) px beyond its own ellipse
+        own = np.clip(0.5 - outside, 0.0, 1.0)  # its predicted coverage of each pixel
+        others = np.zeros_like(own)  # the most any active neighbour covers each pixel
         if k > 0:
             d = np.linalg.norm(c[:, None] - c[None], axis=-1)
             d[:, ~active] = np.inf
             np.fill_diagonal(d, np.inf)
             near = np.argsort(d, axis=1)[:, :k]  # (M, k)
             for n in range(k):
-                other = c[near[:, n]]
-                dn = d[np.arange(m), near[:, n]]
-                valid = dn < 2 * half  # farther: the bisector misses the window
-                if not valid.any():
-                    break
-                # nearer c than other: (p - mid) · (other - c) < 0
-                mid = 0.5 * (c + other)
-                side = ((gx - mid[:, 0, None, None]) * (other - c)[:, 0, None, None]
-                        + (gy - mid[:, 1, None, None]) * (other - c)[:, 1, None, None]) < 0
-                inside &= side | ~valid[:, None, None]
-                hh = np.where(valid, dn / 2, np.inf)
-                overlap = hh < radii
-                r2 = radii ** 2
-                hs = np.where(overlap, hh, 0.0)
-                seg = np.where(overlap, r2 * np.arccos(np.clip(hs / radii, -1, 1))
-                               - hs * np.sqrt(np.clip(r2 - hs ** 2, 0, None)), 0.0)
-                mom = np.where(overlap, 2.0 / 3.0 * np.clip(r2 - hs ** 2, 0, None) ** 1.5, 0.0)
-                u = (other - c) / np.where(valid & (dn > 0), dn, 1.0)[:, None]
-                moment += mom[:, None] * np.where(valid[:, None], u, 0.0)
-                cut += seg
-        v = np.maximum(value - (background + 3.0 * spread)[:, None, None], 0.0) * inside
+                other = near[:, n]
+                reaches = d[np.arange(m), other] < semi_major + semi_major[other] + grow + 1
+                sel = np.flatnonzero(reaches)
+                if len(sel) == 0:
+                    break  # the next neighbours are farther still
+                theirs = np.clip(0.5 - _outside(gx[sel], gy[sel], c[other[sel]],
+                                                unit[other[sel]]), 0.0, 1.0)
+                others[sel] = np.maximum(others[sel], theirs)
+        # where a neighbour covers a pixel more than this sticker would, only this sticker's
+        # share of what shows is its own (stickers are one colour: where they overlap, each
+        # is seen whole)
+        share = np.where(others > own, own / np.maximum(others, 1e-6), 1.0)
+        v = weight * (outside <= grow) * share
         total = v.sum(axis=(1, 2))
         ok = total > 0
         safe = np.where(ok, total, 1.0)
-        centroid = np.stack([(v * gx).sum(axis=(1, 2)), (v * gy).sum(axis=(1, 2))], 1)
+        centroid = np.stack([(v.sum(axis=1) * gx[:, 0, :]).sum(axis=1),
+                             (v.sum(axis=2) * gy[:, :, 0]).sum(axis=1)], axis=1)
         centroid /= safe[:, None]
-        full = np.pi * radii ** 2
-        shift = moment / np.maximum(full - cut, 0.25 * full)[:, None]
-        c = np.where(ok[:, None], centroid + shift, c)
+        # overlapping stickers pull each other along (each one's window holds part of the
+        # other): their centroids converge geometrically, so step past them
+        step = np.where((others > 0).any(axis=(1, 2)), OVERLAP_STEP, 1.0)[:, None]
+        c = np.where(ok[:, None], c + step * (centroid - c), c)
+    shared = np.minimum(own, others).sum(axis=(1, 2))
     flat = v.reshape(m, -1)
     peak = np.partition(flat, flat.shape[1] - 3, axis=1)[:, -3:].mean(axis=1)
-    area = np.where(peak > 0, total / np.where(peak > 0, peak, 1.0), 0.0) + cut
-    return c, area, peak
+    area = np.where(peak > 0, total / np.where(peak > 0, peak, 1.0), 0.0)
+    # second moments of what shows (the sticker's own when it overlaps none)
+    dx = gx - centroid[:, 0, None, None]
+    dy = gy - centroid[:, 1, None, None]
+    sxx, syy, sxy = ((v * dx * dx).sum(axis=(1, 2)), (v * dy * dy).sum(axis=(1, 2)),
+                     (v * dx * dy).sum(axis=(1, 2)))
+    moments = np.stack([np.stack([sxx, sxy], -1), np.stack([sxy, syy], -1)], -2) \
+        / safe[:, None, None] - np.eye(2) / 12.0  # less a pixel's own spread
+    return c, area, peak, moments, shared
+
+
+def _outside(gx: np.ndarray, gy: np.ndarray, centres: np.ndarray,
+             unit: np.ndarray) -> np.ndarray:
+    """(M, K, K) float32 px: how far each pixel of the windows (columns ``gx`` (M, 1, K),
+    rows ``gy`` (M, K, 1) px) lies outside each ellipse (centre (M, 2) px; ``unit`` (M, 2, 2)
+    maps it onto the unit disc), negative inside: the first-order distance (ρ − 1) / |∇ρ|,
+    ρ = |unit (p − c)|."""
+    dx = gx - centres[:, 0, None, None].astype(np.float32)
+    dy = gy - centres[:, 1, None, None].astype(np.float32)
+    u = unit[:, :, :, None, None]
+    z1 = u[:, 0, 0] * dx + u[:, 0, 1] * dy
+    z2 = u[:, 1, 0] * dx + u[:, 1, 1] * dy
+    rho = np.sqrt(z1 * z1 + z2 * z2) + 1e-6
+    g1 = u[:, 0, 0] * z1 + u[:, 1, 0] * z2
+    g2 = u[:, 0, 1] * z1 + u[:, 1, 1] * z2
+    return (rho - 1.0) * rho / np.maximum(np.sqrt(g1 * g1 + g2 * g2), 1e-6)
 
 
 # --------------------------------------------------------------------------------------------
@@ -303,8 +336,9 @@ def _map_point(src: np.ndarray, dst: np.ndarray, weights: np.ndarray,
 class _Tracker:
     """Frame-to-frame state: positions, velocities, anchors for lost markers, areas."""
 
-    def __init__(self, frame_shape, centres, areas, peaks, cfg: TrackConfig):
+    def __init__(self, frame_shape, centres, areas, peaks, shapes, cfg: TrackConfig):
         self.cfg = cfg
+        self.shapes = shapes.copy()  # (16, 2, 2) px²: each sticker's image ellipse
         self.h, self.w = frame_shape[:2]
         self.pos = centres.copy()
         self.prev = np.full_like(centres, np.nan)
@@ -327,14 +361,20 @@ class _Tracker:
     def predict(self) -> np.ndarray:
         """(16, 2) px: where each marker should be in the next frame.
 
-        Tracked markers: constant velocity. Lost ones: from the tracked markers' predictions
+        Tracked markers: constant velocity (one found again after a loss: its part of the
+        lips' median velocity). Lost ones: from the tracked markers' predictions
         through a linear shape model of the mouth learned from the frames so far that showed
         all 16 (mean + 4 principal modes, ridge fit), or, with too little history, a weighted
         affine map of the configuration when the marker was last seen."""
         seen = np.isfinite(self.pos[:, 0])
         moving = seen & np.isfinite(self.prev[:, 0])
+        velocity = self.pos - self.prev  # NaN where either is unknown
         pred = self.pos.copy()
-        pred[moving] += self.pos[moving] - self.prev[moving]
+        pred[moving] += velocity[moving]
+        for j in np.flatnonzero(seen & ~moving):  # found again: moves as its part of the lips
+            group = moving & _SAME_PART[j]
+            if group.any():
+                pred[j] += np.median(velocity[group], axis=0)
         if seen.all():
             return pred
         model = self._shape_model() if seen.sum() >= 4 else None
@@ -392,26 +432,28 @@ class _Tracker:
         gates = np.where(seen, self.gate, self.reacquire)
         clean = clean_blobs(blobs)
         if clean is not None:  # all 16 apart: identities from the geometry, as at the start
-            est, area, peak = refine_centres(frame, clean.centres, self.radii_of(clean),
-                                             weights=self.weights, reach=1.5, iterations=3)
-            order = label_markers(est)
-            est, area, peak = est[order], area[order], peak[order]
+            order = label_markers(clean.centres)
+            est, area, peak, shape, shared = refine_centres(
+                frame, clean.centres[order], self.shapes, weights=self.weights, reach=1.5,
+                iterations=3)
             moved = np.linalg.norm(est - pred, axis=1)
             ok = area >= cfg.min_area_ratio * self.ref_area
             everyone = np.ones(N_MARKERS, dtype=bool)
-            if not _plausible(est, everyone, est, float(np.median(self.radii))).all():
+            if (not _plausible(est, everyone, est, float(np.median(self.radii))).all()
+                    or (label_markers(est) != np.arange(N_MARKERS)).any()):
                 clean = None  # the geometry does not read as two lip contours: track
         if clean is None:
             pred = self._align(pred, seen, blobs)
-            est, area, peak = refine_centres(frame, pred, self.radii, weights=self.weights,
-                                             reach=4.0, iterations=3)
+            est, area, peak, shape, shared = refine_centres(
+                frame, pred, self.shapes, weights=self.weights, reach=4.0, iterations=3)
             moved = np.linalg.norm(est - pred, axis=1)
             ok = ((area >= cfg.min_area_ratio * self.ref_area)
                   & (peak >= 0.5 * self.ref_peak) & (moved <= gates))
             # a sticker that is there but not trusted still fences off its pixels
             there = ok | ((peak >= 0.5 * self.ref_peak) & (area >= 0.25 * self.ref_area))
-            est, area, peak = refine_centres(frame, est, self.radii, weights=self.weights,
-                                             active=there, iterations=1, reach=1.5)
+            est, area, peak, shape, shared = refine_centres(
+                frame, est, self.shapes, weights=self.weights, active=there, iterations=1,
+                reach=1.5)
             ok &= (area >= cfg.min_area_ratio * self.ref_area) & (peak >= 0.5 * self.ref_peak)
             ok &= _moves_with_its_lip(est - self.pos, ok)
         # each marker nearest its own prediction (else it took a neighbour's sticker)
@@ -433,6 +475,9 @@ class _Tracker:
                 area[ok], 1.5 * self.ref_area[ok])
             self.ref_peak[ok] = 0.95 * self.ref_peak[ok] + 0.05 * peak[ok]
             self.radii = np.sqrt(self.ref_area / np.pi)
+        # a sticker seen whole and apart shows its shape (the lip turns it: it changes)
+        whole = ok & (shared <= 0) & (area >= 0.9 * self.ref_area)
+        self.shapes[whole] = 0.5 * self.shapes[whole] + 0.5 * shape[whole]
         return new, conf
 
     def _complete_pairs(self, frame, blobs: Blobs, pred, est, area, peak, ok):
@@ -458,17 +503,14 @@ class _Tracker:
             two = np.stack([est[have], free[near[0]]])
             two = two[np.argsort(two[:, axis])]
             pair = [first, second]
-            c, a, pk = refine_centres(frame, two, self.radii[pair], weights=self.weights,
-                                      iterations=3, reach=1.5)
+            c, a, pk, _, _ = refine_centres(frame, two, self.shapes[pair],
+                                            weights=self.weights, iterations=3, reach=1.5)
             if ((a >= self.cfg.min_area_ratio * self.ref_area[pair]).all()
                     and (pk >= 0.5 * self.ref_peak[pair]).all()):
                 est[pair], area[pair], peak[pair], ok[pair] = c, a, pk, True
                 free = np.delete(free, near[0], axis=0)
-        ok = _plausible(est, ok, pred, radius)
+        ok = _plausible(est, ok, pred, float(np.median(self.radii)))
         return est, area, peak, ok
-
-    def radii_of(self, blobs: Blobs) -> np.ndarray:
-        return np.sqrt(blobs.areas / np.pi)
 
     def _align(self, pred: np.ndarray, seen: np.ndarray, blobs: Blobs) -> np.ndarray:
         """Predictions moved by the affine map that best takes them onto this frame's blobs.
@@ -595,7 +637,8 @@ def _first_good(frames, cfg: TrackConfig):
         blobs = detect_blobs(frame, cfg)
         clean = clean_blobs(blobs)
         if clean is not None:
-            labelled = clean.centres[label_markers(clean.centres)]
+            order = label_markers(clean.centres)
+            labelled = clean.centres[order]
             radius = float(np.sqrt(np.median(clean.areas) / np.pi))
             if _plausible(labelled, np.ones(N_MARKERS, dtype=bool), labelled, radius).all():
                 return buffered, len(buffered) - 1, clean
@@ -643,19 +686,22 @@ def track(
     buffered, start, blobs = _first_good(counted, cfg)
     first = buffered[start]
     weights = colour_weights(cfg.marker_colour)
-    centres, areas, peaks = refine_centres(first, blobs.centres, np.sqrt(blobs.areas / np.pi),
-                                           weights=weights, reach=1.5)
-    order = label_markers(centres)
-    centres, areas, peaks = centres[order], areas[order], peaks[order]
+    order = label_markers(blobs.centres)
+    discs = circle_shapes(np.sqrt(blobs.areas[order] / np.pi))
+    centres, areas, peaks, shapes, shared = refine_centres(
+        first, blobs.centres[order], discs, weights=weights, reach=1.5)
+    shapes = np.where((shared <= 0)[:, None, None], shapes, discs)
+    centres, areas, peaks, _, _ = refine_centres(first, centres, shapes, weights=weights,
+                                                 reach=1.5)
 
     points = [centres]
     confidence = [np.ones(N_MARKERS)]
     if start > 0:  # frames before the first good one: track backwards from it
-        backward = _Tracker(first.shape, centres, areas, peaks, cfg)
+        backward = _Tracker(first.shape, centres, areas, peaks, shapes, cfg)
         before = [backward.step(f) for f in reversed(buffered[:start])][::-1]
         points = [p for p, _ in before] + points
         confidence = [c for _, c in before] + confidence
-    forward = _Tracker(first.shape, centres, areas, peaks, cfg)
+    forward = _Tracker(first.shape, centres, areas, peaks, shapes, cfg)
     for frame in buffered[start + 1:]:
         p, c = forward.step(frame)
         points.append(p)

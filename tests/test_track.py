@@ -43,6 +43,54 @@ def test_colour_weights_are_the_hue_minus_its_grey():
         (0, 10), (170, 179)]
 
 
+def _ellipses(centres, shapes, size=(60, 80), samples=8):
+    """(H, W, 3) uint8: green ellipses (second moments ``shapes`` (N, 2, 2) px² about
+    ``centres`` (N, 2) px) on flat skin, anti-aliased by supersampling; later ones in front."""
+    h, w = size
+    sub = (np.arange(samples) + 0.5) / samples - 0.5
+    ys, xs = np.mgrid[0:h * samples, 0:w * samples]
+    px, py = xs // samples + sub[xs % samples], ys // samples + sub[ys % samples]
+    cover = np.zeros((h * samples, w * samples), dtype=bool)
+    for c, s in zip(centres, shapes, strict=True):
+        q = np.linalg.inv(4.0 * np.asarray(s))
+        dx, dy = px - c[0], py - c[1]
+        cover |= q[0, 0] * dx * dx + 2 * q[0, 1] * dx * dy + q[1, 1] * dy * dy <= 1.0
+    alpha = cover.reshape(h, samples, w, samples).mean(axis=(1, 3))[..., None]
+    skin, green = np.array([222.0, 171.0, 143.0]), np.array([40.0, 200.0, 70.0])
+    return np.rint(skin * (1 - alpha) + green * alpha).astype(np.uint8)
+
+
+def _ellipse_shape(a, b, angle):
+    """Second moments (2, 2) px² of a uniform ellipse with semi-axes a, b px, turned by angle."""
+    r = np.array([[np.cos(angle), -np.sin(angle)], [np.sin(angle), np.cos(angle)]])
+    return r @ np.diag([a * a / 4, b * b / 4]) @ r.T
+
+
+@pytest.mark.parametrize("case", ["elongated", "touching unequal", "overlapping equal"])
+def test_refined_centres_of_ellipses_that_touch_or_overlap(case):
+    """Stickers seen at a slant are ellipses; at the mouth corners and closed lips they touch
+    or overlap. Known shapes give their centres to a few hundredths of a pixel."""
+    flat, round_ = _ellipse_shape(12, 4, 0.3), _ellipse_shape(7, 7, 0)
+    centres, shapes = {
+        "elongated": ([[40.3, 30.6]], [_ellipse_shape(14, 4, 0.5)]),
+        "touching unequal": ([[40.2, 20.4], [40.6, 31.7]], [round_, flat]),
+        "overlapping equal": ([[30.3, 30.2], [44.1, 31.5]], [flat, flat]),
+    }[case]
+    centres, shapes = np.array(centres), np.array(shapes)
+    image = _ellipses(centres, shapes)
+    start = centres + np.array([1.2, -0.9])
+    found, area, _, moments, cut = tr.refine_centres(image, start, shapes,
+                                                     weights=tr.colour_weights("green"))
+    assert np.abs(found - centres).max() < 0.06, found - centres
+    assert np.allclose(area, np.pi * 4 * np.sqrt(np.linalg.det(shapes)), rtol=0.06)
+    if case == "elongated":  # a sticker seen whole shows its shape
+        assert cut[0] == 0 and np.allclose(moments[0], shapes[0], rtol=0.08, atol=0.3)
+    # round stickers of the area-equal radius instead are off by much more
+    discs = tr.circle_shapes(np.sqrt(4 * np.sqrt(np.linalg.det(shapes))))
+    off, *_ = tr.refine_centres(image, start, discs, weights=tr.colour_weights("green"))
+    assert np.abs(off - centres).max() > 0.1
+
+
 def test_labels_follow_the_spec_order_whatever_the_detection_order(scene):
     truth, _ = scene
     rng = np.random.default_rng(0)
