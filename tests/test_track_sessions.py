@@ -16,7 +16,7 @@ from lipanim.session import load_truth
 
 SESSIONS = Path(__file__).resolve().parents[1] / "data" / "sample_sessions"
 # name: (largest RMSE px, largest number of identity swaps, least detection rate)
-FLOORS = {"clean": (2.0, 20, 0.85), "noisy": (2.0, 20, 0.85), "hard": (15.0, 100, 0.65)}
+FLOORS = {"clean": (0.55, 5, 0.88), "noisy": (0.55, 4, 0.9), "hard": (6.7, 32, 0.72)}
 _cache = {}
 
 
@@ -49,11 +49,14 @@ def test_hidden_markers_reported_are_where_they_are(name):
     assert result["hidden_misplaced"] <= 0.1 * max(result["false_detections"], 1)
 
 
-@pytest.mark.xfail(reason="goal not reached: partly hidden stickers bias their centroid",
+def test_goal_rmse_noisy():
+    assert _result("noisy")["rmse_px_all"] <= 0.5
+
+
+@pytest.mark.xfail(reason="goal not reached: the overlapping corner stickers, H.264 noise",
                    strict=False)
-@pytest.mark.parametrize("name, goal", [("clean", 0.15), ("noisy", 0.5)])
-def test_goal_rmse(name, goal):
-    assert _result(name)["rmse_px_all"] <= goal
+def test_goal_rmse_clean():
+    assert _result("clean")["rmse_px_all"] <= 0.15
 
 
 @pytest.mark.xfail(reason="goal not reached on every session", strict=False)
