@@ -10,6 +10,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import bench_deform  # noqa: E402
 import bench_interp  # noqa: E402
 import bench_pipeline  # noqa: E402
+import bench_real_motion  # noqa: E402
 import bench_render  # noqa: E402
 import bench_synth  # noqa: E402
 import bench_track  # noqa: E402
@@ -25,6 +26,7 @@ def main() -> None:
     lines += [""] + bench_synth.main()
     lines += [""] + bench_track.main()
     lines += [""] + bench_pipeline.main()
+    lines += [""] + bench_real_motion.main()
     lines += ["", f"Total benchmark time {time.perf_counter() - started:.1f} s."]
     out = Path(__file__).resolve().parent / "out"
     out.mkdir(exist_ok=True)
