@@ -22,6 +22,7 @@ MODES = ("paper", "ring")
 VELOCITY_SCHEMES = ("given", "backward", "central", "dense")
 TIME_TOLERANCE = 1e-9  # s: output times may overshoot the last key by this much
 _CHUNK = 16384  # output frames per vectorised block (bounds temporary memory)
+RING_MIN_RADIUS = 1e-3  # m: ring mode needs markers this far off the mouth axis
 
 
 @dataclass(frozen=True)
@@ -213,8 +214,9 @@ def interpolate(
 
     ``mode`` "paper": in each marker's cylindrical frame at its key (the paper's eq. 8–12, in
     the additive form; equal to Cartesian). "ring": radius, angle about the mouth axis and
-    height are interpolated, so points sweep arcs round the mouth. ``frame`` defaults to
-    ``fit_mouth_frame(key_x[0])``.
+    height are interpolated, so points sweep arcs round the mouth; a marker that comes within
+    :data:`RING_MIN_RADIUS` of the axis (where its angle is undefined) is interpolated as in
+    "paper". ``frame`` defaults to ``fit_mouth_frame(key_x[0])``.
     """
     key_t = np.asarray(key_t, dtype=np.float64)
     key_x = np.asarray(key_x, dtype=np.float64)
@@ -234,7 +236,23 @@ def interpolate(
         )
     if frame is None:
         frame = fit_mouth_frame(key_x[0])
-    segment_data = _paper_segments if mode == "paper" else _ring_segments
+    if mode == "paper":
+        return _sweep(_paper_segments, key_t, key_x, key_v, frame, t, n)
+    # polar angles are undefined on the axis: a marker that comes near it goes straight
+    d = key_x - frame.origin
+    near = (np.linalg.norm(d - (d @ frame.axis)[..., None] * frame.axis, axis=-1).min(axis=0)
+            < RING_MIN_RADIUS)
+    out = np.zeros((len(t),) + key_x.shape[1:])
+    for segments, which in ((_ring_segments, ~near), (_paper_segments, near)):
+        if which.any():
+            out[:, which] = _sweep(segments, key_t, key_x[:, which], key_v[:, which], frame,
+                                   t, n)
+    return out
+
+
+def _sweep(segment_data, key_t, key_x, key_v, frame, t, n) -> np.ndarray:
+    """The homotopy at times ``t`` (T,) of the keys' segments in ``segment_data``'s
+    coordinates (``_paper_segments`` or ``_ring_segments``): (T, M, 3) m."""
     data, to_world = segment_data(key_t, key_x, key_v, frame)
     out = np.zeros((len(t),) + key_x.shape[1:])
     for start in range(0, len(t), _CHUNK):

@@ -122,6 +122,24 @@ def test_ring_mode_keeps_radius_for_pure_rotation_and_paper_mode_does_not():
     assert np.abs(r_paper - radius).max() > 1e-5  # chords, not arcs
 
 
+def test_ring_mode_takes_markers_crossing_the_axis_straight():
+    """A marker whose path crosses the mouth axis (an inner middle marker as the lips meet)
+    has no polar angle there: it is interpolated as in paper mode, the others on rings."""
+    key_t = np.arange(0, 3.0, 1 / 8)
+    key_x = synth.lip_motion(key_t, seed=0)
+    frame = interp.fit_mouth_frame(key_x[0])
+    d = key_x[:, 10] - frame.origin
+    offset = d - np.outer(d @ frame.axis, frame.axis)
+    key_x[:, 10] -= offset * np.linspace(1, 0, len(key_t))[:, None]  # onto the axis at the end
+    key_v = interp.central_velocities(key_t, key_x)
+    t = np.linspace(0, key_t[-1], 91)
+    ring = interp.interpolate(key_t, key_x, key_v, t, mode="ring", frame=frame)
+    paper = interp.interpolate(key_t, key_x, key_v, t, mode="paper", frame=frame)
+    assert np.isfinite(ring).all()
+    np.testing.assert_allclose(ring[:, 10], paper[:, 10], rtol=0, atol=1e-15)
+    assert np.abs(ring[:, 0] - paper[:, 0]).max() > 1e-7  # the corner still sweeps an arc
+
+
 def test_interpolation_of_smooth_motion_converges_with_true_velocities():
     """Error falls at least linearly with the key spacing.
 
