@@ -135,7 +135,7 @@ def test_hidden_markers_do_not_show(template_model):
             if not near.any():
                 continue  # outside the image
             # green pixels, as a fraction of a sticker seen face-on: under half of it shows
-            # (with some slack: visibility is sampled at 17 points of the sticker)
+            # (with some slack: visibility is sampled at 25 points of the sticker)
             shown = mask[near].sum() / (math.pi * radius_px**2)
             assert shown < (0.1 if frame.coverage[j] == 0 else 0.6), (frame.t, j, shown)
             hidden += 1
