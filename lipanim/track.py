@@ -365,7 +365,13 @@ class _Tracker:
         lips' median velocity). Lost ones: from the tracked markers' predictions
         through a linear shape model of the mouth learned from the frames so far that showed
         all 16 (mean + 4 principal modes, ridge fit), or, with too little history, a weighted
-        affine map of the configuration when the marker was last seen."""
+        affine map of the configuration when the marker was last seen. Then the lips are
+        kept from passing through each other (:func:`_lips_apart`)."""
+        return _lips_apart(self._extrapolate(), self.pos - self.prev,
+                           slack=2.0 * float(np.median(self.radii)))
+
+    def _extrapolate(self) -> np.ndarray:
+        """Each marker's prediction on its own (see :meth:`predict`)."""
         seen = np.isfinite(self.pos[:, 0])
         moving = seen & np.isfinite(self.prev[:, 0])
         velocity = self.pos - self.prev  # NaN where either is unknown
@@ -581,6 +587,7 @@ _PAIRS = [(0, 8, 0), (12, 4, 0), (1, 9, 1), (2, 10, 1), (3, 11, 1), (9, 15, 1), 
           (11, 13, 1), (15, 7, 1), (14, 6, 1), (13, 5, 1)]
 _UPPER = np.array([1, 2, 3, 9, 10, 11])
 _LOWER = np.array([5, 6, 7, 13, 14, 15])
+_INNER_UPPER, _INNER_LOWER = np.array([9, 10, 11]), np.array([15, 14, 13])  # column pairs
 # For each marker, the markers that move with it: its lip, or for a corner its corner pair
 # and the lip markers next to it.
 _SAME_PART = np.zeros((N_MARKERS, N_MARKERS), dtype=bool)
@@ -588,6 +595,29 @@ for _lip in (_UPPER, _LOWER):
     _SAME_PART[np.ix_(_lip, _lip)] = True
 for _corners, _near in (([0, 8], [0, 8, 1, 7, 9, 15]), ([4, 12], [4, 12, 3, 5, 11, 13])):
     _SAME_PART[np.ix_(_corners, _near)] = True
+
+
+def _lips_apart(pred: np.ndarray, velocity: np.ndarray, *, slack: float) -> np.ndarray:
+    """``pred`` (16, 2) px with the lips moved apart until they touch where their inner
+    contours cross by more than ``slack`` px (an inner lower marker above its inner upper
+    partner, median of the three columns; pressed lips' stickers cross a little). Lips that
+    snap shut stop at each other, but constant velocity carries them on through: tens of
+    px, enough to match each lip's inner markers to its outer stickers. Each lip goes back
+    by its share of the closing speed (``velocity`` (16, 2) px/frame, NaN where unknown)."""
+    overlap = float(np.median(pred[_INNER_UPPER, 1] - pred[_INNER_LOWER, 1]))  # > 0: crossed
+    if not overlap > slack:
+        return pred
+    down = np.nan_to_num(np.nanmedian(velocity[_UPPER, 1])) if np.isfinite(
+        velocity[_UPPER, 1]).any() else 0.0
+    up = -np.nan_to_num(np.nanmedian(velocity[_LOWER, 1])) if np.isfinite(
+        velocity[_LOWER, 1]).any() else 0.0
+    upper, lower = max(down, 0.0), max(up, 0.0)
+    if upper + lower <= 0:
+        upper = lower = 1.0
+    out = pred.copy()
+    out[_UPPER, 1] -= overlap * upper / (upper + lower)
+    out[_LOWER, 1] += overlap * lower / (upper + lower)
+    return out
 
 
 def _moves_with_its_lip(motion: np.ndarray, ok: np.ndarray, *, apart: float = 3.0):

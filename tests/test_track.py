@@ -91,6 +91,32 @@ def test_refined_centres_of_ellipses_that_touch_or_overlap(case):
     assert np.abs(off - centres).max() > 0.1
 
 
+def test_predicted_lips_that_cross_are_moved_apart_by_their_share_of_the_speed():
+    """A jaw snapping shut is extrapolated through the upper lip; the prediction stops the
+    lips where their inner contours meet, the faster lip going back further."""
+    open_mouth = mouth_motion(1, seed=2)[0]
+    upper, lower = [1, 2, 3, 9, 10, 11], [5, 6, 7, 13, 14, 15]
+    velocity = np.zeros((16, 2))
+    velocity[lower, 1] = -60.0  # px/frame: the lower lip flies up
+    velocity[upper, 1] = 20.0  # the upper lip comes down a little
+    crossed = open_mouth.copy()
+    gap = np.median(open_mouth[[15, 14, 13], 1] - open_mouth[[9, 10, 11], 1])
+    crossed[lower] += [0.0, -(gap + 40.0)]  # 40 px past the upper lip
+    fixed = tr._lips_apart(crossed, velocity, slack=8.0)
+    meet = np.median(fixed[[15, 14, 13], 1] - fixed[[9, 10, 11], 1])
+    assert abs(meet) < 1e-9  # touching
+    moved_up = crossed[upper, 1] - fixed[upper, 1]
+    moved_down = fixed[lower, 1] - crossed[lower, 1]
+    np.testing.assert_allclose(moved_up, 10.0)  # 40 px × 20 / 80
+    np.testing.assert_allclose(moved_down, 30.0)  # 40 px × 60 / 80
+    assert np.array_equal(fixed[[0, 4, 8, 12]], crossed[[0, 4, 8, 12]])  # corners stay
+    # lips that only press (cross by less than the slack) and open lips are left alone
+    pressed = open_mouth.copy()
+    pressed[lower] += [0.0, -(gap + 5.0)]
+    assert np.array_equal(tr._lips_apart(pressed, velocity, slack=8.0), pressed)
+    assert np.array_equal(tr._lips_apart(open_mouth, velocity, slack=8.0), open_mouth)
+
+
 def test_labels_follow_the_spec_order_whatever_the_detection_order(scene):
     truth, _ = scene
     rng = np.random.default_rng(0)
