@@ -47,19 +47,29 @@ def _discs_session():
     return "synthetic discs", path, truth, visible
 
 
+def _made_here(name: str, *args) -> Path:
+    """A session made by ``lipanim synth ARGS`` in bench/out/NAME (once; kept after)."""
+    folder = OUT / name
+    if not (folder / "video.mp4").exists():
+        subprocess.run([str(Path(sys.executable).parent / "lipanim"), "synth", "-q",
+                        "--out", str(folder), *map(str, args)], check=True)
+    return folder
+
+
 def _rendered_sessions():
-    """The sample sessions there are (clean, noisy, hard), else a 3 s clean one made here."""
+    """The sample sessions there are (clean, noisy, hard), else a 3 s clean one made here,
+    and another face: MediaPipe's canonical mesh (468 vertices), its own camera distance and
+    sticker size in pixels, sensor noise, another seed."""
     found = []
     for name in ("clean", "noisy", "hard"):
         folder = ROOT / "data" / "sample_sessions" / name
         if (folder / "video.mp4").exists() and (folder / "truth.json").exists():
             found.append(folder)
     if not found:
-        folder = OUT / "track_session"
-        if not (folder / "video.mp4").exists():
-            subprocess.run([str(Path(sys.executable).parent / "lipanim"), "synth", "-q",
-                            "--out", str(folder), "--duration", "3"], check=True)
-        found.append(folder)
+        found.append(_made_here("track_session", "--duration", 3))
+    found.append(_made_here("track_mediapipe_face", "--model",
+                            ROOT / "data" / "models" / "mediapipe.ply", "--duration", 10,
+                            "--seed", 3, "--noise"))
     for folder in found:
         truth = load_truth(folder / "truth.json")
         yield (f"rendered session {folder.relative_to(ROOT)}", folder / "video.mp4",
