@@ -466,6 +466,8 @@ class _Tracker:
         ok &= np.argmin(np.linalg.norm(est[:, None] - pred[None], axis=-1), axis=1) \
             == np.arange(N_MARKERS)
         ok = _plausible(est, ok, pred, float(np.median(self.radii)))
+        if clean is None:
+            ok &= ~_alone_in_its_column(ok, seen)
         if clean is None and not ok.all():
             est, area, peak, ok = self._complete_pairs(frame, blobs, pred, est, area, peak,
                                                        ok)
@@ -585,6 +587,7 @@ def _plausible(points: np.ndarray, found: np.ndarray, guess: np.ndarray,
 # the smaller coordinate along axis (0 = x, 1 = y).
 _PAIRS = [(0, 8, 0), (12, 4, 0), (1, 9, 1), (2, 10, 1), (3, 11, 1), (9, 15, 1), (10, 14, 1),
           (11, 13, 1), (15, 7, 1), (14, 6, 1), (13, 5, 1)]
+_LAYER_PAIRS = [(0, 8), (12, 4), (1, 9), (2, 10), (3, 11), (15, 7), (14, 6), (13, 5)]
 _UPPER = np.array([1, 2, 3, 9, 10, 11])
 _LOWER = np.array([5, 6, 7, 13, 14, 15])
 _INNER_UPPER, _INNER_LOWER = np.array([9, 10, 11]), np.array([15, 14, 13])  # column pairs
@@ -618,6 +621,20 @@ def _lips_apart(pred: np.ndarray, velocity: np.ndarray, *, slack: float) -> np.n
     out[_UPPER, 1] -= overlap * upper / (upper + lower)
     out[_LOWER, 1] += overlap * lower / (upper + lower)
     return out
+
+
+def _alone_in_its_column(found: np.ndarray, seen: np.ndarray) -> np.ndarray:
+    """(16,) bool: markers ``found`` now but not ``seen`` in the last frame whose partner in
+    the other layer of the same lip (outer and inner marker of a column or a corner) is lost
+    in both. Coming back from a loss (an occluder passing), a marker is predicted only from
+    the others, and the two layers' stickers lie a lip's thickness apart: alone, it may take
+    its partner's sticker; the two come back together, ordered by the contour."""
+    alone = np.zeros(N_MARKERS, dtype=bool)
+    for a, b in _LAYER_PAIRS:
+        for mine, other in ((a, b), (b, a)):
+            if found[mine] and not seen[mine] and not found[other] and not seen[other]:
+                alone[mine] = True
+    return alone
 
 
 def _moves_with_its_lip(motion: np.ndarray, ok: np.ndarray, *, apart: float = 3.0):

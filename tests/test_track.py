@@ -117,6 +117,17 @@ def test_predicted_lips_that_cross_are_moved_apart_by_their_share_of_the_speed()
     assert np.array_equal(tr._lips_apart(open_mouth, velocity, slack=8.0), open_mouth)
 
 
+def test_a_marker_coming_back_alone_in_its_column_waits_for_its_partner():
+    seen = np.ones(16, dtype=bool)
+    seen[[7, 15, 2]] = False  # lost: outer_7 and inner_7 (one column), outer_2
+    found = np.ones(16, dtype=bool)
+    found[15] = False  # now inner_7 is still lost, outer_7 and outer_2 are back
+    alone = tr._alone_in_its_column(found, seen)
+    assert list(np.flatnonzero(alone)) == [7]  # outer_2's partner inner_2 was there all along
+    found[15] = True  # both of a column come back together: fine
+    assert not tr._alone_in_its_column(found, seen).any()
+
+
 def test_labels_follow_the_spec_order_whatever_the_detection_order(scene):
     truth, _ = scene
     rng = np.random.default_rng(0)

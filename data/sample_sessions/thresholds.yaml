@@ -17,9 +17,9 @@ noisy:
   interp_max_mm: 4.8
   mesh_mean_mm: 0.27
 hard:
-  track_rmse_px: 6.7
-  identity_swaps: 32
-  lift_mean_mm: 1.0
-  interp_mean_mm: 1.67
-  interp_max_mm: 14.1
-  mesh_mean_mm: 0.67
+  track_rmse_px: 2.95
+  identity_swaps: 25
+  lift_mean_mm: 0.88
+  interp_mean_mm: 1.52
+  interp_max_mm: 12.9
+  mesh_mean_mm: 0.62
