@@ -427,7 +427,11 @@ class _Tracker:
         cfg = self.cfg
         pred = self.predict()
         seen = np.isfinite(self.pos[:, 0])
-        margin = self.reacquire + 2 * self.radii.max() + 4
+        # the search box holds a lip's thickness more: a lip that jumps that far must still
+        # show both of its layers, or its inner markers are matched to its outer stickers
+        layers = np.array(_LAYER_PAIRS)
+        thickness = np.linalg.norm(pred[layers[:, 0]] - pred[layers[:, 1]], axis=1).max()
+        margin = self.reacquire + 2 * self.radii.max() + 4 + thickness
         x0 = max(int(pred[:, 0].min() - margin), 0)
         y0 = max(int(pred[:, 1].min() - margin), 0)
         x1 = min(int(pred[:, 0].max() + margin) + 1, self.w)
@@ -625,14 +629,14 @@ def _lips_apart(pred: np.ndarray, velocity: np.ndarray, *, slack: float) -> np.n
 
 def _alone_in_its_column(found: np.ndarray, seen: np.ndarray) -> np.ndarray:
     """(16,) bool: markers ``found`` now but not ``seen`` in the last frame whose partner in
-    the other layer of the same lip (outer and inner marker of a column or a corner) is lost
-    in both. Coming back from a loss (an occluder passing), a marker is predicted only from
+    the other layer of the same lip (outer and inner marker of a column or a corner) is not
+    found now. Coming back from a loss (an occluder passing), a marker is predicted only from
     the others, and the two layers' stickers lie a lip's thickness apart: alone, it may take
     its partner's sticker; the two come back together, ordered by the contour."""
     alone = np.zeros(N_MARKERS, dtype=bool)
     for a, b in _LAYER_PAIRS:
         for mine, other in ((a, b), (b, a)):
-            if found[mine] and not seen[mine] and not found[other] and not seen[other]:
+            if found[mine] and not seen[mine] and not found[other]:
                 alone[mine] = True
     return alone
 

@@ -126,6 +126,9 @@ def test_a_marker_coming_back_alone_in_its_column_waits_for_its_partner():
     assert list(np.flatnonzero(alone)) == [7]  # outer_2's partner inner_2 was there all along
     found[15] = True  # both of a column come back together: fine
     assert not tr._alone_in_its_column(found, seen).any()
+    found[14] = False  # inner_6 lost now, outer_6 there all along: outer_6 is not coming back
+    seen[6] = False  # ... but had it just come back, it would wait
+    assert list(np.flatnonzero(tr._alone_in_its_column(found, seen))) == [6]
 
 
 def test_labels_follow_the_spec_order_whatever_the_detection_order(scene):

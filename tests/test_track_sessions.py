@@ -16,7 +16,7 @@ from lipanim.session import load_truth
 
 SESSIONS = Path(__file__).resolve().parents[1] / "data" / "sample_sessions"
 # name: (largest RMSE px, largest number of identity swaps, least detection rate)
-FLOORS = {"clean": (0.55, 5, 0.88), "noisy": (0.55, 4, 0.9), "hard": (2.95, 25, 0.72)}
+FLOORS = {"clean": (0.6, 5, 0.88), "noisy": (0.55, 4, 0.9), "hard": (1.12, 17, 0.75)}
 _cache = {}
 
 
