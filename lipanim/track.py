@@ -58,6 +58,7 @@ HUES = {"red": 0.0, "yellow": 60.0, "green": 120.0, "cyan": 180.0, "blue": 240.0
         "magenta": 300.0}
 _FAR = 1e12
 OVERLAP_STEP = 1.4  # over-relaxation of the centroid step of overlapping stickers
+OVERLAP_FRACTION = 0.8  # found and lost stickers nearer than this × their semi-axes: unsure
 DEFAULTS = TrackConfig()
 
 
@@ -472,6 +473,7 @@ class _Tracker:
         ok = _plausible(est, ok, pred, float(np.median(self.radii)))
         if clean is None:
             ok &= ~_alone_in_its_column(ok, seen)
+            ok &= ~self._over_a_lost_one(est, pred, ok)
         if clean is None and not ok.all():
             est, area, peak, ok = self._complete_pairs(frame, blobs, pred, est, area, peak,
                                                        ok)
@@ -491,6 +493,16 @@ class _Tracker:
         whole = ok & (shared <= 0) & (area >= 0.9 * self.ref_area)
         self.shapes[whole] = 0.5 * self.shapes[whole] + 0.5 * shape[whole]
         return new, conf
+
+    def _over_a_lost_one(self, est: np.ndarray, pred: np.ndarray, ok: np.ndarray) -> np.ndarray:
+        """(16,) bool: found markers whose sticker overlaps where a lost one should be (their
+        ellipses, at ``est`` and ``pred`` (16, 2) px, overlap by more than a fifth of their
+        sizes): one colour, the two show as one blob, and the found one's centre is pulled
+        towards the other (the corner pairs, closed lips)."""
+        semi = 2.0 * np.sqrt(np.linalg.eigvalsh(self.shapes)[:, -1].clip(0.25))  # (16,)
+        d = np.linalg.norm(est[:, None] - pred[None], axis=-1)  # found j to lost k
+        over = (d < OVERLAP_FRACTION * (semi[:, None] + semi[None])) & ok[:, None] & ~ok[None]
+        return over.any(axis=1)
 
     def _complete_pairs(self, frame, blobs: Blobs, pred, est, area, peak, ok):
         """Give a lost marker the unclaimed sticker beside its found partner (the outer and

@@ -131,6 +131,23 @@ def test_a_marker_coming_back_alone_in_its_column_waits_for_its_partner():
     assert list(np.flatnonzero(tr._alone_in_its_column(found, seen))) == [6]
 
 
+def test_a_found_sticker_over_a_lost_ones_place_is_not_trusted():
+    """Two stickers of one colour that overlap show as one blob: with the other one lost,
+    the found one's centre is pulled towards it, so it is not reported either."""
+    from types import SimpleNamespace
+
+    tracker = SimpleNamespace(shapes=tr.circle_shapes(np.full(16, 8.0)))  # 8 px discs
+    est = mouth_motion(1, seed=3)[0]
+    pred = est.copy()
+    ok = np.ones(16, dtype=bool)
+    ok[8] = False  # inner_0 lost ...
+    pred[8] = est[0] + [6.0, 2.0]  # ... and predicted 6.3 px from outer_0: one blob
+    over = tr._Tracker._over_a_lost_one(tracker, est, pred, ok)
+    assert list(np.flatnonzero(over)) == [0]
+    pred[8] = est[0] + [16.0, 0.0]  # 16 px apart (discs of 8 px radius touch): both fine
+    assert not tr._Tracker._over_a_lost_one(tracker, est, pred, ok).any()
+
+
 def test_labels_follow_the_spec_order_whatever_the_detection_order(scene):
     truth, _ = scene
     rng = np.random.default_rng(0)

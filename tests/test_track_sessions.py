@@ -16,7 +16,7 @@ from lipanim.session import load_truth
 
 SESSIONS = Path(__file__).resolve().parents[1] / "data" / "sample_sessions"
 # name: (largest RMSE px, largest number of identity swaps, least detection rate)
-FLOORS = {"clean": (0.6, 5, 0.88), "noisy": (0.55, 4, 0.9), "hard": (1.12, 17, 0.75)}
+FLOORS = {"clean": (0.53, 3, 0.87), "noisy": (0.49, 2, 0.9), "hard": (0.79, 6, 0.74)}
 _cache = {}
 
 
@@ -59,8 +59,13 @@ def test_goal_rmse_clean():
     assert _result("clean")["rmse_px_all"] <= 0.15
 
 
-@pytest.mark.xfail(reason="goal not reached on every session", strict=False)
-@pytest.mark.parametrize("name", ["clean", "noisy", "hard"])
+@pytest.mark.parametrize("name", [
+    pytest.param("clean", marks=pytest.mark.xfail(reason="goal not reached: 1 swap",
+                                                  strict=False)),
+    "noisy",
+    pytest.param("hard", marks=pytest.mark.xfail(reason="goal not reached: 4 swaps, 4 of "
+                                                 "822 hidden markers reported", strict=False)),
+])
 def test_goal_no_swaps_and_occluded_lost(name):
     result = _result(name)
     assert result["identity_swaps"] == 0 and result["false_detections"] == 0

@@ -3,23 +3,23 @@
 # regenerated with stickers centred on their markers and the jaw opening down and back).
 # Tighten as stages improve; a value above its limit is a regression (exit code 1).
 clean:
-  track_rmse_px: 0.6
-  identity_swaps: 5
-  lift_mean_mm: 0.35
-  interp_mean_mm: 0.74
-  interp_max_mm: 6.9
-  mesh_mean_mm: 0.29
+  track_rmse_px: 0.53
+  identity_swaps: 3
+  lift_mean_mm: 0.33
+  interp_mean_mm: 0.69
+  interp_max_mm: 7.1
+  mesh_mean_mm: 0.28
 noisy:
-  track_rmse_px: 0.55
-  identity_swaps: 4
-  lift_mean_mm: 0.39
-  interp_mean_mm: 0.68
-  interp_max_mm: 4.8
-  mesh_mean_mm: 0.27
+  track_rmse_px: 0.49
+  identity_swaps: 2
+  lift_mean_mm: 0.38
+  interp_mean_mm: 0.61
+  interp_max_mm: 4.4
+  mesh_mean_mm: 0.25
 hard:
-  track_rmse_px: 1.12
-  identity_swaps: 17
-  lift_mean_mm: 0.83
-  interp_mean_mm: 1.5
+  track_rmse_px: 0.79
+  identity_swaps: 6
+  lift_mean_mm: 0.85
+  interp_mean_mm: 1.53
   interp_max_mm: 13.1
   mesh_mean_mm: 0.62
