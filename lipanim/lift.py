@@ -38,16 +38,21 @@ def intrinsics_from_fov(image_size: tuple[int, int], fov_deg: float) -> np.ndarr
                      [0.0, 0.0, 1.0]])
 
 
-def rest_frame(points2d: np.ndarray) -> int:
-    """Index of the first frame (T, 16, 2) whose 8 outer markers are all tracked.
+MIN_OUTER = 6  # outer markers a frame needs for calibrating the camera on it
 
-    A session starts at rest; the inner markers may be hidden there (closed lips cover them),
-    so only the outer contour is required. ValueError if no frame has it.
+
+def rest_frame(points2d: np.ndarray) -> int:
+    """Index of the first frame (T, 16, 2) with at least :data:`MIN_OUTER` of its 8 outer
+    markers tracked.
+
+    A session starts at rest; the inner markers may be hidden there (closed lips cover them,
+    and an outer marker whose inner partner overlaps it may be lost with it), so only most
+    of the outer contour is required. ValueError if no frame has it.
     """
-    complete = np.flatnonzero(np.isfinite(points2d[:, :8]).all(axis=(1, 2)))
+    complete = np.flatnonzero(np.isfinite(points2d[:, :8, 0]).sum(axis=1) >= MIN_OUTER)
     if len(complete) == 0:
-        raise ValueError("no frame has all 8 outer markers, so the camera cannot be "
-                         "calibrated")
+        raise ValueError(f"no frame has {MIN_OUTER} of the 8 outer markers, so the camera "
+                         "cannot be calibrated")
     return int(complete[0])
 
 
@@ -55,12 +60,13 @@ def calibrate(points2d: np.ndarray, rest_markers: np.ndarray, K: np.ndarray,
               dist: np.ndarray | None = None, *, search: int = 30) -> Pose:
     """Camera pose by solvePnP between tracked markers (T, 16, 2) px and the model's rest
     markers (16, 3) m, on the frame nearest to rest: of the first ``search`` frames from the
-    first one with the whole outer contour, the one the rest markers fit best."""
+    first one with most of the outer contour (:func:`rest_frame`), the one the rest markers
+    fit best."""
     dist = np.zeros(5) if dist is None else np.asarray(dist, dtype=np.float64)
     first = rest_frame(points2d)
     best = None
     for frame in range(first, min(first + search, len(points2d))):
-        if not np.isfinite(points2d[frame, :8]).all():
+        if np.isfinite(points2d[frame, :8, 0]).sum() < MIN_OUTER:
             continue
         pose = _solve_pnp(points2d[frame], rest_markers, K, dist, frame)
         if best is None or pose.rms < best.rms:

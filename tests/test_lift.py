@@ -64,7 +64,7 @@ def test_motion_prior_recovers_depth_that_one_camera_cannot_see():
 
 def test_no_frame_with_the_outer_contour_is_an_error():
     points2d = np.full((5, 16, 2), np.nan)
-    with pytest.raises(ValueError, match="8 outer markers"):
+    with pytest.raises(ValueError, match="6 of the 8 outer markers"):
         lift.rest_frame(points2d)
 
 

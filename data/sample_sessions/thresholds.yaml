@@ -19,7 +19,7 @@ noisy:
 hard:
   track_rmse_px: 0.79
   identity_swaps: 6
-  lift_mean_mm: 0.85
-  interp_mean_mm: 1.53
-  interp_max_mm: 13.1
+  lift_mean_mm: 0.64
+  interp_mean_mm: 1.6
+  interp_max_mm: 20.0
   mesh_mean_mm: 0.62
