@@ -59,6 +59,7 @@ HUES = {"red": 0.0, "yellow": 60.0, "green": 120.0, "cyan": 180.0, "blue": 240.0
 _FAR = 1e12
 OVERLAP_STEP = 1.4  # over-relaxation of the centroid step of overlapping stickers
 OVERLAP_FRACTION = 0.8  # found and lost stickers nearer than this × their semi-axes: unsure
+REFIT_FRAMES = 5  # frames between fits of overlapping pairs' shapes
 DEFAULTS = TrackConfig()
 
 
@@ -266,6 +267,97 @@ def _outside(gx: np.ndarray, gy: np.ndarray, centres: np.ndarray,
     return (rho - 1.0) * rho / np.maximum(np.sqrt(g1 * g1 + g2 * g2), 1e-6)
 
 
+def fit_overlapping_pair(frame: np.ndarray, centres: np.ndarray, shapes: np.ndarray, *,
+                         weights: np.ndarray, iterations: int = 10):
+    """Centres (2, 2) px and shapes (2, 2, 2) px² of two overlapping stickers fitted to the
+    outline of their union, and the RMS residual of the fit (fraction of full coverage).
+
+    Where two stickers overlap their shapes cannot be measured apart, and without them the
+    shared refinement is off by px (the template's left corner pair: 2.3 px with round
+    shapes, 0.16 px with these). The colour weight over a box round both (background- and
+    noise-subtracted as in :func:`refine_centres`, over its 90th percentile: coverage) is
+    fitted by Levenberg–Marquardt with the larger of the two ellipses' soft coverages
+    (clip(½ − distance outside, 0, 1)), each ellipse 5 parameters (centre and the Cholesky
+    factor of its quadratic form), from ``centres`` (2, 2) and ``shapes`` (2, 2, 2). Pixels
+    more than 3 px outside both starting ellipses are left out (other stickers)."""
+    h, w = frame.shape[:2]
+    reach = 2.0 * np.sqrt(np.linalg.eigvalsh(shapes)[:, -1].clip(0.25)).max() + 4
+    x0, y0 = (np.floor(centres.min(axis=0) - reach)).astype(int).clip(0)
+    x1 = int(min(np.ceil(centres[:, 0].max() + reach) + 1, w))
+    y1 = int(min(np.ceil(centres[:, 1].max() + reach) + 1, h))
+    value = frame[y0:y1, x0:x1].reshape(-1, 3).astype(np.float32) @ weights
+    value = value.reshape(y1 - y0, x1 - x0)
+    border = np.concatenate([value[0], value[-1], value[1:-1, 0], value[1:-1, -1]])
+    background = np.median(border)
+    spread = np.median(np.abs(border - background)) * 1.4826
+    ys, xs = np.mgrid[y0:y1, x0:x1]
+    px, py = xs.ravel().astype(np.float64), ys.ravel().astype(np.float64)
+    observed = np.maximum(value.ravel() - background - 3.0 * spread, 0.0).astype(np.float64)
+    theta = np.concatenate([_ellipse_parameters(c, s) for c, s in zip(centres, shapes,
+                                                                       strict=True)])
+    near = (_soft_coverage(px, py, theta[None, :5], grow=3.0)[0] > 0) | (
+        _soft_coverage(px, py, theta[None, 5:], grow=3.0)[0] > 0)
+    px, py, observed = px[near], py[near], observed[near]
+    if not (observed > 0).any():
+        return centres, shapes, np.inf
+    observed = np.clip(observed / np.percentile(observed[observed > 0], 90), 0.0, 1.0)
+
+    def union(params):  # (P, 10) → (P, N)
+        return np.maximum(_soft_coverage(px, py, params[:, :5]),
+                          _soft_coverage(px, py, params[:, 5:]))
+
+    steps = np.where(np.arange(10) % 5 < 2, 0.05, np.abs(theta) * 1e-3 + 1e-6)
+    model = union(theta[None])[0]
+    error = float(((model - observed) ** 2).sum())
+    damping = 1e-3
+    for _ in range(iterations):
+        jacobian = (union(theta[None] + np.diag(steps)) - model[None]) / steps[:, None]
+        normal = jacobian @ jacobian.T
+        gradient = jacobian @ (observed - model)
+        for _ in range(5):
+            trial = theta + np.linalg.solve(
+                normal + damping * np.diag(np.diag(normal) + 1e-9), gradient)
+            if (trial[[2, 4, 7, 9]] > 0).all():
+                fitted = union(trial[None])[0]
+                trial_error = float(((fitted - observed) ** 2).sum())
+                if trial_error < error:
+                    theta, model, error = trial, fitted, trial_error
+                    damping = max(damping / 3.0, 1e-6)
+                    break
+            damping *= 10.0
+    found = np.array([theta[:2], theta[5:7]])
+    fitted_shapes = np.array([_ellipse_shape(theta[:5]), _ellipse_shape(theta[5:])])
+    return found, fitted_shapes, math.sqrt(error / len(observed))
+
+
+def _ellipse_parameters(centre: np.ndarray, shape: np.ndarray) -> np.ndarray:
+    """(5,): centre x, y and the Cholesky factor (l11, l21, l22) of Q, the ellipse being
+    {p : (p − c)ᵀ Q (p − c) <= 1}, Q = (4 · shape)⁻¹."""
+    factor = np.linalg.cholesky(np.linalg.inv(4.0 * np.asarray(shape)))
+    return np.array([centre[0], centre[1], factor[0, 0], factor[1, 0], factor[1, 1]])
+
+
+def _ellipse_shape(parameters: np.ndarray) -> np.ndarray:
+    """(2, 2) px²: the second moments of the ellipse of :func:`_ellipse_parameters`."""
+    factor = np.array([[parameters[2], 0.0], [parameters[3], parameters[4]]])
+    return np.linalg.inv(factor @ factor.T) / 4.0
+
+
+def _soft_coverage(px: np.ndarray, py: np.ndarray, parameters: np.ndarray, *,
+                   grow: float = 0.0) -> np.ndarray:
+    """(P, N): how much of each pixel (centres ``px``, ``py`` (N,) px) each ellipse
+    (``parameters`` (P, 5), see :func:`_ellipse_parameters`) grown by ``grow`` px covers:
+    clip(½ + grow − its first-order distance outside, 0, 1)."""
+    dx = px[None] - parameters[:, 0:1]
+    dy = py[None] - parameters[:, 1:2]
+    l11, l21, l22 = parameters[:, 2:3], parameters[:, 3:4], parameters[:, 4:5]
+    z1, z2 = l11 * dx + l21 * dy, l22 * dy  # z = Lᵀ d: the unit disc's frame
+    rho = np.sqrt(z1 * z1 + z2 * z2) + 1e-9
+    gx, gy = l11 * z1 / rho, (l21 * z1 + l22 * z2) / rho  # ∇ρ = L z / ρ
+    outside = (rho - 1.0) / np.sqrt(gx * gx + gy * gy + 1e-12)
+    return np.clip(0.5 + grow - outside, 0.0, 1.0)
+
+
 # --------------------------------------------------------------------------------------------
 # Identities
 
@@ -340,6 +432,7 @@ class _Tracker:
     def __init__(self, frame_shape, centres, areas, peaks, shapes, cfg: TrackConfig):
         self.cfg = cfg
         self.shapes = shapes.copy()  # (16, 2, 2) px²: each sticker's image ellipse
+        self.shape_age = np.full(N_MARKERS, REFIT_FRAMES)  # frames since it was measured
         self.h, self.w = frame_shape[:2]
         self.pos = centres.copy()
         self.prev = np.full_like(centres, np.nan)
@@ -492,7 +585,28 @@ class _Tracker:
         # a sticker seen whole and apart shows its shape (the lip turns it: it changes)
         whole = ok & (shared <= 0) & (area >= 0.9 * self.ref_area)
         self.shapes[whole] = 0.5 * self.shapes[whole] + 0.5 * shape[whole]
+        self.shape_age += 1
+        self.shape_age[whole] = 0
+        self._refit_overlapping(frame, new, ok, shared)
         return new, conf
+
+    def _refit_overlapping(self, frame, points, ok, shared) -> None:
+        """Fit the shapes of found pairs whose stickers overlap (the two layers of a corner
+        or a column) from their union's outline (:func:`fit_overlapping_pair`), when one's
+        shape is :data:`REFIT_FRAMES` old; kept if the fit is close and plausible."""
+        for a, b in _LAYER_PAIRS:
+            pair = [a, b]
+            if not (ok[pair].all() and (shared[pair] > 0).all()
+                    and self.shape_age[pair].max() >= REFIT_FRAMES):
+                continue
+            centres, shapes, residual = fit_overlapping_pair(
+                frame, points[pair], self.shapes[pair], weights=self.weights)
+            areas = np.pi * 4.0 * np.sqrt(np.abs(np.linalg.det(shapes)))
+            if (residual < 0.3 and np.all(np.linalg.norm(centres - points[pair], axis=1) < 3.0)
+                    and np.all((areas > 0.6 * self.ref_area[pair])
+                               & (areas < 1.6 * self.ref_area[pair]))):
+                self.shapes[pair] = shapes
+            self.shape_age[pair] = 0  # kept or not, the next try is REFIT_FRAMES later
 
     def _over_a_lost_one(self, est: np.ndarray, pred: np.ndarray, ok: np.ndarray) -> np.ndarray:
         """(16,) bool: found markers whose sticker overlaps where a lost one should be (their

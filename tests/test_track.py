@@ -91,6 +91,25 @@ def test_refined_centres_of_ellipses_that_touch_or_overlap(case):
     assert np.abs(off - centres).max() > 0.1
 
 
+def test_the_shapes_of_two_overlapping_stickers_are_fitted_from_their_outline():
+    """A corner pair always overlaps: its shapes come from the union's outline, which then
+    gives the centres to a tenth of a pixel where round shapes miss by two."""
+    truth = np.array([_ellipse_shape(13, 5, 0.6), _ellipse_shape(5, 9, 0.1)])
+    centres = np.array([[30.4, 30.7], [41.2, 33.1]])
+    image = _ellipses(centres, truth)
+    discs = tr.circle_shapes(np.full(2, 8.0))
+    start = centres + np.array([[0.8, -0.6], [-0.7, 0.5]])
+    found, shapes, residual = tr.fit_overlapping_pair(image, start, discs,
+                                                      weights=tr.colour_weights("green"))
+    assert residual < 0.05
+    assert np.abs(found - centres).max() < 0.1
+    np.testing.assert_allclose(shapes, truth, atol=0.06 * np.abs(truth).max())
+    weights = tr.colour_weights("green")
+    fitted, *_ = tr.refine_centres(image, start, shapes, weights=weights)
+    rounded, *_ = tr.refine_centres(image, start, discs, weights=weights)
+    assert np.abs(fitted - centres).max() < 0.15 < 1.0 < np.abs(rounded - centres).max()
+
+
 def test_predicted_lips_that_cross_are_moved_apart_by_their_share_of_the_speed():
     """A jaw snapping shut is extrapolated through the upper lip; the prediction stops the
     lips where their inner contours meet, the faster lip going back further."""

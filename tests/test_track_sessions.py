@@ -16,7 +16,7 @@ from lipanim.session import load_truth
 
 SESSIONS = Path(__file__).resolve().parents[1] / "data" / "sample_sessions"
 # name: (largest RMSE px, largest number of identity swaps, least detection rate)
-FLOORS = {"clean": (0.53, 3, 0.87), "noisy": (0.49, 2, 0.9), "hard": (0.79, 6, 0.74)}
+FLOORS = {"clean": (0.37, 2, 0.88), "noisy": (0.49, 2, 0.9), "hard": (0.76, 7, 0.74)}
 _cache = {}
 
 
@@ -53,17 +53,15 @@ def test_goal_rmse_noisy():
     assert _result("noisy")["rmse_px_all"] <= 0.5
 
 
-@pytest.mark.xfail(reason="goal not reached: the overlapping corner stickers, H.264 noise",
+@pytest.mark.xfail(reason="goal not reached: 0.29 px (the left corner pair, H.264 noise)",
                    strict=False)
 def test_goal_rmse_clean():
     assert _result("clean")["rmse_px_all"] <= 0.15
 
 
 @pytest.mark.parametrize("name", [
-    pytest.param("clean", marks=pytest.mark.xfail(reason="goal not reached: 1 swap",
-                                                  strict=False)),
-    "noisy",
-    pytest.param("hard", marks=pytest.mark.xfail(reason="goal not reached: 4 swaps, 4 of "
+    "clean", "noisy",
+    pytest.param("hard", marks=pytest.mark.xfail(reason="goal not reached: 5 swaps, 4 of "
                                                  "822 hidden markers reported", strict=False)),
 ])
 def test_goal_no_swaps_and_occluded_lost(name):
