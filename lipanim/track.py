@@ -60,6 +60,7 @@ _FAR = 1e12
 OVERLAP_STEP = 1.4  # over-relaxation of the centroid step of overlapping stickers
 OVERLAP_FRACTION = 0.8  # found and lost stickers nearer than this × their semi-axes: unsure
 REFIT_FRAMES = 5  # frames between fits of overlapping pairs' shapes
+MERGED_AREA = 1.5  # a blob of this times a sticker's usual area is two stickers merged
 DEFAULTS = TrackConfig()
 
 
@@ -621,32 +622,61 @@ class _Tracker:
     def _complete_pairs(self, frame, blobs: Blobs, pred, est, area, peak, ok):
         """Give a lost marker the unclaimed sticker beside its found partner (the outer and
         inner marker of a corner or a column, the two inner markers of a column: pairs
-        that touch when the mouth closes), the two ordered as the contour orders them."""
+        that touch when the mouth closes), the two ordered as the contour orders them.
+        Where there is none but the partner's blob is a double (one colour: the two
+        stickers merged), both are fitted to its outline (:func:`fit_overlapping_pair`),
+        from where the lost one was relative to the partner when last seen; if that fails,
+        the partner is lost too (its centre would be pulled towards the other)."""
         radius = float(np.median(self.radii))
         sized = blobs.areas >= 0.15 * np.median(self.ref_area)
-        free = blobs.centres[sized]
-        if len(free) == 0:
-            return est, area, peak, ok
+        centres, areas = blobs.centres[sized], blobs.areas[sized]
         found = np.where(ok[:, None], est, np.nan)
-        gap = np.linalg.norm(free[:, None] - found[None], axis=-1)
-        free = free[~(np.nan_to_num(gap, nan=np.inf) < 1.5 * radius).any(axis=1)]
+        gap = np.nan_to_num(np.linalg.norm(centres[:, None] - found[None], axis=-1),
+                            nan=np.inf)
+        free = centres[~(gap < 1.5 * radius).any(axis=1)]
         est, area, peak, ok = est.copy(), area.copy(), peak.copy(), ok.copy()
         for first, second, axis in _PAIRS:
-            if ok[first] == ok[second] or len(free) == 0:
+            if ok[first] == ok[second]:
                 continue
-            have = first if ok[first] else second
-            near = np.flatnonzero(np.linalg.norm(free - est[have], axis=1) < 2.5 * radius)
-            if len(near) != 1:
-                continue
-            two = np.stack([est[have], free[near[0]]])
-            two = two[np.argsort(two[:, axis])]
+            have, lost = (first, second) if ok[first] else (second, first)
             pair = [first, second]
-            c, a, pk, _, _ = refine_centres(frame, two, self.shapes[pair],
-                                            weights=self.weights, iterations=3, reach=1.5)
-            if ((a >= self.cfg.min_area_ratio * self.ref_area[pair]).all()
-                    and (pk >= 0.5 * self.ref_peak[pair]).all()):
+            near = np.flatnonzero(np.linalg.norm(free - est[have], axis=1) < 2.5 * radius)
+            if len(near) == 1:
+                two = np.stack([est[have], free[near[0]]])
+                two = two[np.argsort(two[:, axis])]
+                c, a, pk, _, _ = refine_centres(frame, two, self.shapes[pair],
+                                                weights=self.weights, iterations=3, reach=1.5)
+                if ((a >= self.cfg.min_area_ratio * self.ref_area[pair]).all()
+                        and (pk >= 0.5 * self.ref_peak[pair]).all()):
+                    est[pair], area[pair], peak[pair], ok[pair] = c, a, pk, True
+                    free = np.delete(free, near[0], axis=0)
+                continue
+            mine = np.flatnonzero(gap[:, have] < 1.5 * radius)
+            if len(mine) != 1 or areas[mine[0]] < MERGED_AREA * self.ref_area[have]:
+                continue
+            offset = self.anchor[lost][lost] - self.anchor[lost][have]
+            if not np.isfinite(offset).all():
+                offset = pred[lost] - pred[have]
+            if np.linalg.norm(offset) > 2.5 * radius:
+                continue  # they were apart when last seen: the blob may be another's
+            middle = centres[mine[0]]
+            two = np.stack([middle - 0.5 * offset, middle + 0.5 * offset])
+            if lost == first:
+                two = two[::-1]
+            two = two[np.argsort(two[:, axis])]
+            fitted, shapes, residual = fit_overlapping_pair(frame, two, self.shapes[pair],
+                                                            weights=self.weights)
+            sizes = np.pi * 4.0 * np.sqrt(np.abs(np.linalg.det(shapes)))
+            if (residual < 0.3 and fitted[0, axis] < fitted[1, axis]
+                    and np.linalg.norm(fitted[1] - fitted[0]) > 0.3 * np.linalg.norm(offset)
+                    and np.all((sizes > 0.6 * self.ref_area[pair])
+                               & (sizes < 1.6 * self.ref_area[pair]))):
+                self.shapes[pair] = shapes
+                c, a, pk, _, _ = refine_centres(frame, fitted, shapes, weights=self.weights,
+                                                iterations=3, reach=1.0)
                 est[pair], area[pair], peak[pair], ok[pair] = c, a, pk, True
-                free = np.delete(free, near[0], axis=0)
+            else:
+                ok[have] = False
         ok = _plausible(est, ok, pred, float(np.median(self.radii)))
         return est, area, peak, ok
 

@@ -16,7 +16,7 @@ from lipanim.session import load_truth
 
 SESSIONS = Path(__file__).resolve().parents[1] / "data" / "sample_sessions"
 # name: (largest RMSE px, largest number of identity swaps, least detection rate)
-FLOORS = {"clean": (0.37, 2, 0.88), "noisy": (0.49, 2, 0.9), "hard": (0.76, 7, 0.74)}
+FLOORS = {"clean": (0.37, 2, 0.88), "noisy": (0.48, 2, 0.9), "hard": (0.62, 3, 0.78)}
 _cache = {}
 
 
@@ -61,7 +61,7 @@ def test_goal_rmse_clean():
 
 @pytest.mark.parametrize("name", [
     "clean", "noisy",
-    pytest.param("hard", marks=pytest.mark.xfail(reason="goal not reached: 5 swaps, 4 of "
+    pytest.param("hard", marks=pytest.mark.xfail(reason="goal not reached: 1 swap, 6 of "
                                                  "822 hidden markers reported", strict=False)),
 ])
 def test_goal_no_swaps_and_occluded_lost(name):

@@ -17,9 +17,9 @@ noisy:
   interp_max_mm: 4.4
   mesh_mean_mm: 0.25
 hard:
-  track_rmse_px: 0.76
-  identity_swaps: 7
-  lift_mean_mm: 0.64
-  interp_mean_mm: 1.6
-  interp_max_mm: 20.0
-  mesh_mean_mm: 0.62
+  track_rmse_px: 0.62
+  identity_swaps: 3
+  lift_mean_mm: 0.6
+  interp_mean_mm: 1.42
+  interp_max_mm: 16.4
+  mesh_mean_mm: 0.55
