@@ -12,9 +12,11 @@ Per frame:
 2. If exactly 16 sticker-sized blobs show and none is two stickers touching, **label** them
    from the geometry (:func:`label_markers`), as in the first frame: identities are
    re-anchored whenever the mouth shows every marker apart.
-3. Else **predict** every marker: constant velocity from its last two positions; a lost one
-   from the others (a linear shape model of the mouth learned online from frames that showed
-   all 16, else the motion of its own lip since it was last seen), then **align** all the
+3. Else **predict** every marker: constant velocity from its last two positions (one found
+   again: its part of the lips' velocity); a lost one from the others (a linear shape model
+   of the mouth learned online from frames that showed all 16, else the motion of its own
+   lip since it was last seen); lips that would pass through each other stopped where they
+   meet (:func:`_lips_apart`); then **align** all the
    predictions to the blobs by iterated closest points (optimal assignment with
    ``linear_sum_assignment`` within a gate, then a robust affine fit), which absorbs the
    accelerations constant velocity misses (the jaw snapping open).
@@ -29,9 +31,14 @@ Per frame:
    the gate from its aligned prediction, is nearer another marker's prediction than its own,
    breaks the contour's order (an upper-lip marker below its lower-lip partner, an inner
    corner outside its outer one), sits within 1.3 radii of another found marker (one
-   sticker mostly over the other: which is which cannot be told), or moves with the other
-   lip. A lost marker whose partner (corner pair, column pair) is found next to an unclaimed
-   blob takes that blob, the two ordered as the contour orders them.
+   sticker mostly over the other: which is which cannot be told), moves with the other lip,
+   overlaps where a lost marker should be, or comes back from a loss while its partner in
+   the other layer of its lip is missing. A lost marker whose partner (corner pair, column
+   pair) is found next to an unclaimed blob takes that blob, the two ordered as the contour
+   orders them; one merged into its partner's blob is fitted out of it
+   (:func:`fit_overlapping_pair`).
+6. **Shapes**: a sticker seen whole and apart updates its ellipse; every
+   :data:`REFIT_FRAMES` frames, an overlapping pair's two are fitted to their union.
 
 The first frame with 16 apart (within ``start_frames``) is labelled; frames before it are
 tracked backwards from it.
@@ -747,7 +754,9 @@ def _plausible(points: np.ndarray, found: np.ndarray, guess: np.ndarray,
 # the smaller coordinate along axis (0 = x, 1 = y).
 _PAIRS = [(0, 8, 0), (12, 4, 0), (1, 9, 1), (2, 10, 1), (3, 11, 1), (9, 15, 1), (10, 14, 1),
           (11, 13, 1), (15, 7, 1), (14, 6, 1), (13, 5, 1)]
-_LAYER_PAIRS = [(0, 8), (12, 4), (1, 9), (2, 10), (3, 11), (15, 7), (14, 6), (13, 5)]
+# The pairs within one lip: its outer and inner marker of a corner or a column (the others
+# are the two lips' inner markers of a column).
+_LAYER_PAIRS = [(a, b) for a, b, _ in _PAIRS if (a < 8) != (b < 8)]
 _UPPER = np.array([1, 2, 3, 9, 10, 11])
 _LOWER = np.array([5, 6, 7, 13, 14, 15])
 _INNER_UPPER, _INNER_LOWER = np.array([9, 10, 11]), np.array([15, 14, 13])  # column pairs
