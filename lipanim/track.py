@@ -293,6 +293,8 @@ def fit_overlapping_pair(frame: np.ndarray, centres: np.ndarray, shapes: np.ndar
     x0, y0 = (np.floor(centres.min(axis=0) - reach)).astype(int).clip(0)
     x1 = int(min(np.ceil(centres[:, 0].max() + reach) + 1, w))
     y1 = int(min(np.ceil(centres[:, 1].max() + reach) + 1, h))
+    if x1 - x0 < 3 or y1 - y0 < 3:  # off the image
+        return centres, shapes, np.inf
     value = frame[y0:y1, x0:x1].reshape(-1, 3).astype(np.float32) @ weights
     value = value.reshape(y1 - y0, x1 - x0)
     border = np.concatenate([value[0], value[-1], value[1:-1, 0], value[1:-1, -1]])

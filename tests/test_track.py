@@ -108,6 +108,10 @@ def test_the_shapes_of_two_overlapping_stickers_are_fitted_from_their_outline():
     fitted, *_ = tr.refine_centres(image, start, shapes, weights=weights)
     rounded, *_ = tr.refine_centres(image, start, discs, weights=weights)
     assert np.abs(fitted - centres).max() < 0.15 < 1.0 < np.abs(rounded - centres).max()
+    # nothing to fit (no sticker there, off the image): the start back, an infinite residual
+    for where in (start + 100.0, start - 100.0, start + [0.0, 200.0]):
+        back, same, residual = tr.fit_overlapping_pair(image, where, discs, weights=weights)
+        assert residual == np.inf and np.array_equal(back, where) and same is discs
 
 
 def test_predicted_lips_that_cross_are_moved_apart_by_their_share_of_the_speed():
