@@ -319,9 +319,7 @@ def _ring_segments(key_t, key_x, key_v, frame: MouthFrame):
     e1, e2 = _perpendicular_basis(axis)
     d = key_x - origin
     px, py, z = d @ e1, d @ e2, d @ axis
-    rho = np.hypot(px, py)
-    if rho.min() < 1e-6:
-        raise ValueError("ring mode needs every marker at least 1 µm off the mouth axis")
+    rho = np.hypot(px, py)  # >= RING_MIN_RADIUS: interpolate() sends nearer markers to paper
     phi = np.unwrap(np.arctan2(py, px), axis=0)
     u_r = (px[..., None] * e1 + py[..., None] * e2) / rho[..., None]
     u_theta = np.cross(axis, u_r)
