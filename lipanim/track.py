@@ -50,6 +50,7 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
 import cv2
+import numba
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 from scipy.signal import savgol_filter
@@ -160,7 +161,6 @@ def _ellipse_axes(shapes: np.ndarray) -> np.ndarray:
 def refine_centres(
     frame: np.ndarray, centres: np.ndarray, shapes: np.ndarray, *, weights: np.ndarray,
     active: np.ndarray | None = None, iterations: int = 4, reach: float = 3.0,
-    chroma: bool = False,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Sub-pixel centres (M, 2) px of stickers near ``centres`` whose images are ellipses of
     second moments ``shapes`` (M, 2, 2) px² (:func:`circle_shapes` for discs).
@@ -182,101 +182,183 @@ def refine_centres(
     (M, 2, 2) px² of what was counted, and the area (M,) px² it shares with its neighbours'
     ellipses (0: apart, the moments are its own).
     """
-    h, w = frame.shape[:2]
     c = np.asarray(centres, dtype=np.float64).copy()
     shapes = np.asarray(shapes, dtype=np.float64)
     m = len(c)
     if m == 0:
         return c, np.zeros(0), np.zeros(0), np.zeros((0, 2, 2)), np.zeros(0)
-    unit = np.linalg.inv(_ellipse_axes(shapes)).astype(np.float32)  # ellipse → unit disc
+    unit = np.linalg.inv(_ellipse_axes(shapes))  # ellipse → unit disc
     semi_major = np.sqrt(np.linalg.eigvalsh(shapes)[:, -1].clip(0.25)) * 2.0
     active = np.ones(m, dtype=bool) if active is None else np.asarray(active, dtype=bool)
-    k = min(3, int(active.sum()))
     # one window per sticker about where it starts, holding every disc it is weighed over
     half = int(math.ceil(semi_major.max() + reach + 1.5)) + 2
-    offsets = np.arange(-half, half + 1)
-    start = np.rint(c).astype(np.intp)
-    xs = np.clip(start[:, 0, None] + offsets, 0, w - 1)  # (M, K)
-    ys = np.clip(start[:, 1, None] + offsets, 0, h - 1)
-    rgb = frame[ys[:, :, None], xs[:, None, :]].astype(np.float32)  # (M, K, K, 3)
-    value = rgb @ weights
-    if chroma:  # divide out shading: a sticker darker on one side still weighs evenly
-        value *= 128.0 / np.maximum(rgb.sum(axis=-1) / 3.0, 16.0)
-    border = np.concatenate(
-        [value[:, 0, :], value[:, -1, :], value[:, 1:-1, 0], value[:, 1:-1, -1]], axis=1)
-    mid = border.shape[1] // 2
-    background = np.partition(border, mid, axis=1)[:, mid]
-    spread = np.partition(np.abs(border - background[:, None]), mid, axis=1)[:, mid] * 1.4826
-    weight = np.maximum(value - (background + 3.0 * spread)[:, None, None], 0.0)
-    gx = xs.astype(np.float32)[:, None, :]  # (M, 1, K)
-    gy = ys.astype(np.float32)[:, :, None]  # (M, K, 1)
-    for it in range(iterations):
-        grow = reach if it == 0 else 1.0
-        outside = _outside(gx, gy, c, unit)  # (M, K, K) px beyond its own ellipse
-        own = np.clip(0.5 - outside, 0.0, 1.0)  # its predicted coverage of each pixel
-        others = np.zeros_like(own)  # the most any active neighbour covers each pixel
-        if k > 0:
-            d = np.linalg.norm(c[:, None] - c[None], axis=-1)
-            d[:, ~active] = np.inf
-            np.fill_diagonal(d, np.inf)
-            near = np.argsort(d, axis=1)[:, :k]  # (M, k)
-            for n in range(k):
-                other = near[:, n]
-                reaches = d[np.arange(m), other] < semi_major + semi_major[other] + grow + 1
-                sel = np.flatnonzero(reaches)
-                if len(sel) == 0:
-                    break  # the next neighbours are farther still
-                theirs = np.clip(0.5 - _outside(gx[sel], gy[sel], c[other[sel]],
-                                                unit[other[sel]]), 0.0, 1.0)
-                others[sel] = np.maximum(others[sel], theirs)
-        # where a neighbour covers a pixel more than this sticker would, only this sticker's
-        # share of what shows is its own (stickers are one colour: where they overlap, each
-        # is seen whole)
-        share = np.where(others > own, own / np.maximum(others, 1e-6), 1.0)
-        v = weight * (outside <= grow) * share
-        total = v.sum(axis=(1, 2))
-        ok = total > 0
-        safe = np.where(ok, total, 1.0)
-        centroid = np.stack([(v.sum(axis=1) * gx[:, 0, :]).sum(axis=1),
-                             (v.sum(axis=2) * gy[:, :, 0]).sum(axis=1)], axis=1)
-        centroid /= safe[:, None]
-        # overlapping stickers pull each other along (each one's window holds part of the
-        # other): their centroids converge geometrically, so step past them
-        step = np.where((others > 0).any(axis=(1, 2)), OVERLAP_STEP, 1.0)[:, None]
-        c = np.where(ok[:, None], c + step * (centroid - c), c)
-    shared = np.minimum(own, others).sum(axis=(1, 2))
-    flat = v.reshape(m, -1)
-    peak = np.partition(flat, flat.shape[1] - 3, axis=1)[:, -3:].mean(axis=1)
+    c, total, peak, moments, shared = _refine(
+        np.ascontiguousarray(frame), np.asarray(weights, dtype=np.float64), c, unit,
+        semi_major, active, half, iterations, float(reach), OVERLAP_STEP)
     area = np.where(peak > 0, total / np.where(peak > 0, peak, 1.0), 0.0)
-    # second moments of what shows (the sticker's own when it overlaps none)
-    dx = gx - centroid[:, 0, None, None]
-    dy = gy - centroid[:, 1, None, None]
-    sxx, syy, sxy = ((v * dx * dx).sum(axis=(1, 2)), (v * dy * dy).sum(axis=(1, 2)),
-                     (v * dx * dy).sum(axis=(1, 2)))
-    moments = np.stack([np.stack([sxx, sxy], -1), np.stack([sxy, syy], -1)], -2) \
-        / safe[:, None, None] - np.eye(2) / 12.0  # less a pixel's own spread
     return c, area, peak, moments, shared
 
 
-def _outside(gx: np.ndarray, gy: np.ndarray, centres: np.ndarray,
-             unit: np.ndarray) -> np.ndarray:
-    """(M, K, K) float32 px: how far each pixel of the windows (columns ``gx`` (M, 1, K),
-    rows ``gy`` (M, K, 1) px) lies outside each ellipse (centre (M, 2) px; ``unit`` (M, 2, 2)
-    maps it onto the unit disc), negative inside: the first-order distance (ρ − 1) / |∇ρ|,
-    ρ = |unit (p − c)|."""
-    dx = gx - centres[:, 0, None, None].astype(np.float32)
-    dy = gy - centres[:, 1, None, None].astype(np.float32)
-    u = unit[:, :, :, None, None]
-    z1 = u[:, 0, 0] * dx + u[:, 0, 1] * dy
-    z2 = u[:, 1, 0] * dx + u[:, 1, 1] * dy
-    rho = np.sqrt(z1 * z1 + z2 * z2) + 1e-6
-    g1 = u[:, 0, 0] * z1 + u[:, 1, 0] * z2
-    g2 = u[:, 0, 1] * z1 + u[:, 1, 1] * z2
-    return (rho - 1.0) * rho / np.maximum(np.sqrt(g1 * g1 + g2 * g2), 1e-6)
+# The per-pixel work of the refinement is compiled (numba): fused loops over each sticker's
+# pixels instead of numpy's passes over whole windows, ~10 times faster.
+
+
+@numba.njit(cache=True, nogil=True)
+def _outside(x, y, cx, cy, u00, u01, u10, u11):
+    """px: how far pixel (x, y) lies outside the ellipse of centre (cx, cy) that the matrix
+    U = [[u00, u01], [u10, u11]] maps onto the unit disc (negative inside): the first-order
+    distance (ρ − 1) / |∇ρ|, ρ = |U (p − c)|."""
+    dx, dy = x - cx, y - cy
+    z1 = u00 * dx + u01 * dy
+    z2 = u10 * dx + u11 * dy
+    rho = math.sqrt(z1 * z1 + z2 * z2) + 1e-6
+    g1 = u00 * z1 + u10 * z2  # Uᵀ z = ρ ∇ρ
+    g2 = u01 * z1 + u11 * z2
+    return (rho - 1.0) * rho / max(math.sqrt(g1 * g1 + g2 * g2), 1e-6)
+
+
+@numba.njit(cache=True, nogil=True)
+def _select(values, k):
+    """The k-th smallest of ``values`` (N,) (reordered in place): Hoare's selection."""
+    lo, hi = 0, len(values) - 1
+    while lo < hi:
+        pivot = values[(lo + hi) // 2]
+        i, j = lo, hi
+        while i <= j:
+            while values[i] < pivot:
+                i += 1
+            while values[j] > pivot:
+                j -= 1
+            if i <= j:
+                values[i], values[j] = values[j], values[i]
+                i += 1
+                j -= 1
+        if k <= j:
+            hi = j
+        elif k >= i:
+            lo = i
+        else:
+            break
+    return values[k]
+
+
+@numba.njit(cache=True, nogil=True)
+def _colour(frame, y, x, weights):
+    return frame[y, x, 0] * weights[0] + frame[y, x, 1] * weights[1] \
+        + frame[y, x, 2] * weights[2]
+
+
+@numba.njit(cache=True, nogil=True)
+def _thresholds(frame, starts, half, weights):
+    """(M,): the median plus 3 robust standard deviations of the colour projection on the
+    border of the (2 half + 1)² window about each of ``starts`` (M, 2) int px (clamped to
+    the image): skin, texture and noise."""
+    h, w = frame.shape[0], frame.shape[1]
+    out = np.zeros(len(starts))
+    border = np.zeros(8 * half)
+    for i in range(len(starts)):
+        sx, sy = starts[i, 0], starts[i, 1]
+        for n in range(8 * half):  # clockwise from the top-left corner
+            side, k = divmod(n, 2 * half)
+            a, b = (k - half, -half) if side == 0 else (half, k - half) if side == 1 else (
+                half - k, half) if side == 2 else (-half, half - k)
+            border[n] = _colour(frame, min(max(sy + b, 0), h - 1),
+                                min(max(sx + a, 0), w - 1), weights)
+        background = _select(border, 4 * half)
+        for n in range(8 * half):
+            border[n] = abs(border[n] - background)
+        out[i] = background + 3.0 * 1.4826 * _select(border, 4 * half)
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _refine(frame, weights, centres, unit, semi, active, half, iterations, reach,
+            overlap_step):
+    """The iterations of :func:`refine_centres` (see there): ``unit`` (M, 2, 2) maps each
+    ellipse onto the unit disc, ``semi`` (M,) px are their semi-major axes, ``half`` px the
+    half-size of the windows about the rounded starting ``centres`` (M, 2) px. Returns the
+    centres, the weight sums, peaks, second moments and shared areas (as there)."""
+    h, w = frame.shape[0], frame.shape[1]
+    m = centres.shape[0]
+    c = centres.copy()
+    start = np.rint(centres).astype(np.int64)
+    thresh = _thresholds(frame, start, half, weights)
+    total, peak, shared = np.zeros(m), np.zeros(m), np.zeros(m)
+    moments = np.zeros((m, 2, 2))
+    top = np.zeros(3)  # the three largest weights, ascending
+    near = np.zeros(m, dtype=np.int64)
+    for it in range(iterations):
+        grow = reach if it == 0 else 1.0
+        last = it == iterations - 1
+        new = c.copy()
+        for i in range(m):
+            k = 0  # the active neighbours whose ellipses may reach this one's
+            for j in range(m):
+                if j != i and active[j] and math.hypot(c[i, 0] - c[j, 0], c[i, 1] - c[j, 1]) \
+                        < semi[i] + semi[j] + grow + 1.0:
+                    near[k] = j
+                    k += 1
+            s0 = sx = sy = sxx = syy = sxy = cut = 0.0
+            top[:] = 0.0
+            r = semi[i] + grow + 2.0
+            x0 = max(int(math.floor(c[i, 0] - r)), start[i, 0] - half, 0)
+            x1 = min(int(math.ceil(c[i, 0] + r)), start[i, 0] + half, w - 1)
+            y0 = max(int(math.floor(c[i, 1] - r)), start[i, 1] - half, 0)
+            y1 = min(int(math.ceil(c[i, 1] + r)), start[i, 1] + half, h - 1)
+            u = unit[i]
+            for y in range(y0, y1 + 1):
+                for x in range(x0, x1 + 1):
+                    dx, dy = x - c[i, 0], y - c[i, 1]
+                    if dx * dx + dy * dy > r * r:
+                        continue
+                    out = _outside(x, y, c[i, 0], c[i, 1], u[0, 0], u[0, 1], u[1, 0], u[1, 1])
+                    if out > grow:
+                        continue
+                    own = min(max(0.5 - out, 0.0), 1.0)  # its predicted coverage of the pixel
+                    others = 0.0  # the most any neighbour covers it
+                    for q in range(k):
+                        j = near[q]
+                        if (x - c[j, 0]) ** 2 + (y - c[j, 1]) ** 2 > (semi[j] + 2.0) ** 2:
+                            continue  # 1.5 px or more outside its ellipse: no coverage
+                        uj = unit[j]
+                        theirs = 0.5 - _outside(x, y, c[j, 0], c[j, 1], uj[0, 0], uj[0, 1],
+                                                uj[1, 0], uj[1, 1])
+                        others = max(others, min(theirs, 1.0))
+                    cut += min(own, others)
+                    value = _colour(frame, y, x, weights) - thresh[i]
+                    if value <= 0.0:
+                        continue
+                    v = value * (own / max(others, 1e-6) if others > own else 1.0)
+                    s0 += v
+                    sx += v * dx
+                    sy += v * dy
+                    sxx += v * dx * dx
+                    syy += v * dy * dy
+                    sxy += v * dx * dy
+                    if v > top[0]:
+                        top[0] = v
+                        if top[0] > top[1]:
+                            top[0], top[1] = top[1], top[0]
+                            if top[1] > top[2]:
+                                top[1], top[2] = top[2], top[1]
+            if s0 > 0.0:
+                mx, my = sx / s0, sy / s0  # the centroid's offset from the current centre
+                step = overlap_step if k > 0 else 1.0
+                new[i, 0], new[i, 1] = c[i, 0] + step * mx, c[i, 1] + step * my
+            if last:
+                total[i], peak[i], shared[i] = s0, (top[0] + top[1] + top[2]) / 3.0, cut
+                if s0 > 0.0:  # about the centroid, less a pixel's own spread
+                    moments[i, 0, 0] = sxx / s0 - mx * mx - 1.0 / 12.0
+                    moments[i, 1, 1] = syy / s0 - my * my - 1.0 / 12.0
+                    moments[i, 0, 1] = moments[i, 1, 0] = sxy / s0 - mx * my
+                else:
+                    moments[i, 0, 0] = moments[i, 1, 1] = -1.0 / 12.0
+        c = new
+    return c, total, peak, moments, shared
 
 
 def fit_overlapping_pair(frame: np.ndarray, centres: np.ndarray, shapes: np.ndarray, *,
-                         weights: np.ndarray, iterations: int = 10):
+                         weights: np.ndarray, iterations: int = 30):
     """Centres (2, 2) px and shapes (2, 2, 2) px² of two overlapping stickers fitted to the
     outline of their union, and the RMS residual of the fit (fraction of full coverage).
 
@@ -305,8 +387,8 @@ def fit_overlapping_pair(frame: np.ndarray, centres: np.ndarray, shapes: np.ndar
     observed = np.maximum(value.ravel() - background - 3.0 * spread, 0.0).astype(np.float64)
     theta = np.concatenate([_ellipse_parameters(c, s) for c, s in zip(centres, shapes,
                                                                        strict=True)])
-    near = (_soft_coverage(px, py, theta[None, :5], grow=3.0)[0] > 0) | (
-        _soft_coverage(px, py, theta[None, 5:], grow=3.0)[0] > 0)
+    near = (_soft_coverage(px, py, theta[None, :5], 3.0)[0] > 0) | (
+        _soft_coverage(px, py, theta[None, 5:], 3.0)[0] > 0)
     px, py, observed = px[near], py[near], observed[near]
     if not (observed > 0).any():
         return centres, shapes, np.inf
@@ -321,6 +403,7 @@ def fit_overlapping_pair(frame: np.ndarray, centres: np.ndarray, shapes: np.ndar
     error = float(((model - observed) ** 2).sum())
     damping = 1e-3
     for _ in range(iterations):
+        before = error
         jacobian = (union(theta[None] + np.diag(steps)) - model[None]) / steps[:, None]
         normal = jacobian @ jacobian.T
         gradient = jacobian @ (observed - model)
@@ -335,6 +418,8 @@ def fit_overlapping_pair(frame: np.ndarray, centres: np.ndarray, shapes: np.ndar
                     damping = max(damping / 3.0, 1e-6)
                     break
             damping *= 10.0
+        if error > (1.0 - 1e-4) * before:
+            break  # converged, or no step down
     found = np.array([theta[:2], theta[5:7]])
     fitted_shapes = np.array([_ellipse_shape(theta[:5]), _ellipse_shape(theta[5:])])
     return found, fitted_shapes, math.sqrt(error / len(observed))
@@ -353,19 +438,19 @@ def _ellipse_shape(parameters: np.ndarray) -> np.ndarray:
     return np.linalg.inv(factor @ factor.T) / 4.0
 
 
-def _soft_coverage(px: np.ndarray, py: np.ndarray, parameters: np.ndarray, *,
+@numba.njit(cache=True, nogil=True)
+def _soft_coverage(px: np.ndarray, py: np.ndarray, parameters: np.ndarray,
                    grow: float = 0.0) -> np.ndarray:
     """(P, N): how much of each pixel (centres ``px``, ``py`` (N,) px) each ellipse
     (``parameters`` (P, 5), see :func:`_ellipse_parameters`) grown by ``grow`` px covers:
     clip(½ + grow − its first-order distance outside, 0, 1)."""
-    dx = px[None] - parameters[:, 0:1]
-    dy = py[None] - parameters[:, 1:2]
-    l11, l21, l22 = parameters[:, 2:3], parameters[:, 3:4], parameters[:, 4:5]
-    z1, z2 = l11 * dx + l21 * dy, l22 * dy  # z = Lᵀ d: the unit disc's frame
-    rho = np.sqrt(z1 * z1 + z2 * z2) + 1e-9
-    gx, gy = l11 * z1 / rho, (l21 * z1 + l22 * z2) / rho  # ∇ρ = L z / ρ
-    outside = (rho - 1.0) / np.sqrt(gx * gx + gy * gy + 1e-12)
-    return np.clip(0.5 + grow - outside, 0.0, 1.0)
+    out = np.zeros((parameters.shape[0], len(px)))
+    for p in range(parameters.shape[0]):
+        cx, cy, l11, l21, l22 = parameters[p]
+        for n in range(len(px)):  # z = Lᵀ (x − c): the unit disc's frame
+            out[p, n] = min(max(0.5 + grow - _outside(px[n], py[n], cx, cy, l11, l21, 0.0,
+                                                       l22), 0.0), 1.0)
+    return out
 
 
 # --------------------------------------------------------------------------------------------
