@@ -137,7 +137,12 @@ def detect_blobs(frame: np.ndarray, cfg: TrackConfig, *, roi=None, stride: int =
     """
     h, w = frame.shape[:2]
     x0, y0, x1, y1 = (0, 0, w, h) if roi is None else roi
-    mask = colour_mask(frame[y0:y1:stride, x0:x1:stride], cfg)
+    if stride > 1:  # copied as whole 3-byte pixels: twice as fast as numpy's bytes
+        pixels = frame.view(np.dtype((np.void, 3))).reshape(h, w)[y0:y1:stride, x0:x1:stride]
+        sampled = np.ascontiguousarray(pixels).view(np.uint8).reshape(*pixels.shape, 3)
+    else:
+        sampled = frame[y0:y1, x0:x1]
+    mask = colour_mask(sampled, cfg)
     count, _, stats, centroids = cv2.connectedComponentsWithStats(mask, connectivity=8)
     areas = stats[1:, cv2.CC_STAT_AREA].astype(np.float64) * stride * stride
     keep = (areas >= cfg.min_area) & (areas <= cfg.max_area)
@@ -150,12 +155,25 @@ def circle_shapes(radii: np.ndarray) -> np.ndarray:
     return (np.asarray(radii, dtype=np.float64) ** 2 / 4.0)[:, None, None] * np.eye(2)
 
 
-def _ellipse_axes(shapes: np.ndarray) -> np.ndarray:
-    """(M, 2, 2): the symmetric A with {c + A z : |z| <= 1} the uniform ellipse whose second
-    moments are ``shapes`` (M, 2, 2) (A = 2 · shapes^½)."""
-    value, vector = np.linalg.eigh(shapes)
-    root = np.sqrt(np.maximum(value, 0.25))  # at least a 1 px wide ellipse
-    return 2.0 * np.einsum("mij,mj,mkj->mik", vector, root, vector)
+@numba.njit(cache=True, nogil=True)
+def ellipse_frames(shapes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """For uniform ellipses of second moments ``shapes`` (M, 2, 2) px², at least 1 px wide:
+    (M, 2, 2) the matrices that map each onto the unit disc ((2 · shape^½)⁻¹) and (M,) px
+    their semi-major axes (2 · √ of the larger eigenvalue), in closed form."""
+    m = shapes.shape[0]
+    unit, semi = np.zeros((m, 2, 2)), np.zeros(m)
+    for i in range(m):
+        a, b, d = shapes[i, 0, 0], 0.5 * (shapes[i, 0, 1] + shapes[i, 1, 0]), shapes[i, 1, 1]
+        angle = 0.5 * math.atan2(2.0 * b, a - d)  # of the major axis
+        co, si = math.cos(angle), math.sin(angle)
+        major = max(a * co * co + 2.0 * b * si * co + d * si * si, 0.25)
+        minor = max(a * si * si - 2.0 * b * si * co + d * co * co, 0.25)
+        r1, r2 = 0.5 / math.sqrt(major), 0.5 / math.sqrt(minor)
+        unit[i, 0, 0] = r1 * co * co + r2 * si * si
+        unit[i, 1, 1] = r1 * si * si + r2 * co * co
+        unit[i, 0, 1] = unit[i, 1, 0] = (r1 - r2) * si * co
+        semi[i] = 2.0 * math.sqrt(max(major, minor))
+    return unit, semi
 
 
 def refine_centres(
@@ -187,8 +205,7 @@ def refine_centres(
     m = len(c)
     if m == 0:
         return c, np.zeros(0), np.zeros(0), np.zeros((0, 2, 2)), np.zeros(0)
-    unit = np.linalg.inv(_ellipse_axes(shapes))  # ellipse → unit disc
-    semi_major = np.sqrt(np.linalg.eigvalsh(shapes)[:, -1].clip(0.25)) * 2.0
+    unit, semi_major = ellipse_frames(shapes)
     active = np.ones(m, dtype=bool) if active is None else np.asarray(active, dtype=bool)
     # one window per sticker about where it starts, holding every disc it is weighed over
     half = int(math.ceil(semi_major.max() + reach + 1.5)) + 2
@@ -371,7 +388,7 @@ def fit_overlapping_pair(frame: np.ndarray, centres: np.ndarray, shapes: np.ndar
     factor of its quadratic form), from ``centres`` (2, 2) and ``shapes`` (2, 2, 2). Pixels
     more than 3 px outside both starting ellipses are left out (other stickers)."""
     h, w = frame.shape[:2]
-    reach = 2.0 * np.sqrt(np.linalg.eigvalsh(shapes)[:, -1].clip(0.25)).max() + 4
+    reach = ellipse_frames(np.asarray(shapes, dtype=np.float64))[1].max() + 4
     x0, y0 = (np.floor(centres.min(axis=0) - reach)).astype(int).clip(0)
     x1 = int(min(np.ceil(centres[:, 0].max() + reach) + 1, w))
     y1 = int(min(np.ceil(centres[:, 1].max() + reach) + 1, h))
@@ -535,13 +552,13 @@ class _Tracker:
         self.ref_area = areas.copy()
         self.ref_peak = peaks.copy()
         self.radii = np.sqrt(areas / np.pi)
+        self.radius = float(_median(self.radii))  # px: a typical sticker's
         spacing = np.linalg.norm(centres[:, None] - centres[None], axis=-1)
         np.fill_diagonal(spacing, np.inf)
-        self.spacing = float(np.median(spacing.min(axis=1)))
+        self.spacing = float(_median(spacing.min(axis=1)))
         self.gate = cfg.gate * self.spacing
         self.reacquire = cfg.reacquire_gate * self.spacing
-        radius = float(np.median(self.radii))
-        self.stride = cfg.stride or (2 if radius >= 3.5 else 1)
+        self.stride = cfg.stride or (2 if self.radius >= 3.5 else 1)
         self.sigma = float(np.ptp(centres[:, 0])) / 3.0 + 1e-9
         self.weights = colour_weights(cfg.marker_colour)
         self.history = deque([centres.ravel()], maxlen=300)
@@ -557,7 +574,7 @@ class _Tracker:
         affine map of the configuration when the marker was last seen. Then the lips are
         kept from passing through each other (:func:`_lips_apart`)."""
         return _lips_apart(self._extrapolate(), self.pos - self.prev,
-                           slack=2.0 * float(np.median(self.radii)))
+                           slack=2.0 * self.radius)
 
     def _extrapolate(self) -> np.ndarray:
         """Each marker's prediction on its own (see :meth:`predict`)."""
@@ -569,7 +586,7 @@ class _Tracker:
         for j in np.flatnonzero(seen & ~moving):  # found again: moves as its part of the lips
             group = moving & _SAME_PART[j]
             if group.any():
-                pred[j] += np.median(velocity[group], axis=0)
+                pred[j] += _median(velocity[group], axis=0)
         if seen.all():
             return pred
         model = self._shape_model() if seen.sum() >= 4 else None
@@ -588,7 +605,7 @@ class _Tracker:
             both[j] = False
             group = both & _SAME_PART[j]
             if group.any():  # moved as the markers of its own part of the lips moved
-                pred[j] = anchor[j] + np.median(pred[group] - anchor[group], axis=0)
+                pred[j] = anchor[j] + _median(pred[group] - anchor[group], axis=0)
             elif both.sum() >= 2:
                 d2 = ((anchor[both] - anchor[j]) ** 2).sum(axis=1)
                 wts = np.exp(-d2 / (2 * self.sigma ** 2)) + 1e-6
@@ -638,7 +655,7 @@ class _Tracker:
             moved = np.linalg.norm(est - pred, axis=1)
             ok = area >= cfg.min_area_ratio * self.ref_area
             everyone = np.ones(N_MARKERS, dtype=bool)
-            if (not _plausible(est, everyone, est, float(np.median(self.radii))).all()
+            if (not _plausible(est, everyone, est, self.radius).all()
                     or (label_markers(est) != np.arange(N_MARKERS)).any()):
                 clean = None  # the geometry does not read as two lip contours: track
         if clean is None:
@@ -658,7 +675,7 @@ class _Tracker:
         # each marker nearest its own prediction (else it took a neighbour's sticker)
         ok &= np.argmin(np.linalg.norm(est[:, None] - pred[None], axis=-1), axis=1) \
             == np.arange(N_MARKERS)
-        ok = _plausible(est, ok, pred, float(np.median(self.radii)))
+        ok = _plausible(est, ok, pred, self.radius)
         if clean is None:
             ok &= ~_alone_in_its_column(ok, seen)
             ok &= ~self._over_a_lost_one(est, pred, ok)
@@ -677,6 +694,7 @@ class _Tracker:
                 area[ok], 1.5 * self.ref_area[ok])
             self.ref_peak[ok] = 0.95 * self.ref_peak[ok] + 0.05 * peak[ok]
             self.radii = np.sqrt(self.ref_area / np.pi)
+            self.radius = float(_median(self.radii))
         # a sticker seen whole and apart shows its shape (the lip turns it: it changes)
         whole = ok & (shared <= 0) & (area >= 0.9 * self.ref_area)
         self.shapes[whole] = 0.5 * self.shapes[whole] + 0.5 * shape[whole]
@@ -708,7 +726,7 @@ class _Tracker:
         ellipses, at ``est`` and ``pred`` (16, 2) px, overlap by more than a fifth of their
         sizes): one colour, the two show as one blob, and the found one's centre is pulled
         towards the other (the corner pairs, closed lips)."""
-        semi = 2.0 * np.sqrt(np.linalg.eigvalsh(self.shapes)[:, -1].clip(0.25))  # (16,)
+        semi = ellipse_frames(self.shapes)[1]  # (16,) px
         d = np.linalg.norm(est[:, None] - pred[None], axis=-1)  # found j to lost k
         over = (d < OVERLAP_FRACTION * (semi[:, None] + semi[None])) & ok[:, None] & ~ok[None]
         return over.any(axis=1)
@@ -721,8 +739,8 @@ class _Tracker:
         stickers merged), both are fitted to its outline (:func:`fit_overlapping_pair`),
         from where the lost one was relative to the partner when last seen; if that fails,
         the partner is lost too (its centre would be pulled towards the other)."""
-        radius = float(np.median(self.radii))
-        sized = blobs.areas >= 0.15 * np.median(self.ref_area)
+        radius = self.radius
+        sized = blobs.areas >= 0.15 * _median(self.ref_area)
         centres, areas = blobs.centres[sized], blobs.areas[sized]
         found = np.where(ok[:, None], est, np.nan)
         gap = np.nan_to_num(np.linalg.norm(centres[:, None] - found[None], axis=-1),
@@ -771,7 +789,7 @@ class _Tracker:
                 est[pair], area[pair], peak[pair], ok[pair] = c, a, pk, True
             else:
                 ok[have] = False
-        ok = _plausible(est, ok, pred, float(np.median(self.radii)))
+        ok = _plausible(est, ok, pred, self.radius)
         return est, area, peak, ok
 
     def _align(self, pred: np.ndarray, seen: np.ndarray, blobs: Blobs) -> np.ndarray:
@@ -856,6 +874,14 @@ for _corners, _near in (([0, 8], [0, 8, 1, 7, 9, 15]), ([4, 12], [4, 12, 3, 5, 1
     _SAME_PART[np.ix_(_corners, _near)] = True
 
 
+def _median(values: np.ndarray, axis: int = 0):
+    """The median along ``axis`` (np.median, ~10 times faster for the tracker's few values)."""
+    ordered = np.sort(values, axis=axis)
+    n = ordered.shape[axis]
+    return 0.5 * (np.take(ordered, (n - 1) // 2, axis=axis) + np.take(ordered, n // 2,
+                                                                        axis=axis))
+
+
 def _lips_apart(pred: np.ndarray, velocity: np.ndarray, *, slack: float) -> np.ndarray:
     """``pred`` (16, 2) px with the lips moved apart until they touch where their inner
     contours cross by more than ``slack`` px (an inner lower marker above its inner upper
@@ -863,7 +889,7 @@ def _lips_apart(pred: np.ndarray, velocity: np.ndarray, *, slack: float) -> np.n
     snap shut stop at each other, but constant velocity carries them on through: tens of
     px, enough to match each lip's inner markers to its outer stickers. Each lip goes back
     by its share of the closing speed (``velocity`` (16, 2) px/frame, NaN where unknown)."""
-    overlap = float(np.median(pred[_INNER_UPPER, 1] - pred[_INNER_LOWER, 1]))  # > 0: crossed
+    overlap = float(_median(pred[_INNER_UPPER, 1] - pred[_INNER_LOWER, 1]))  # > 0: crossed
     if not overlap > slack:
         return pred
     down = np.nan_to_num(np.nanmedian(velocity[_UPPER, 1])) if np.isfinite(
@@ -901,8 +927,8 @@ def _moves_with_its_lip(motion: np.ndarray, ok: np.ndarray, *, apart: float = 3.
     known = ok & np.isfinite(motion[:, 0])
     if known[_UPPER].sum() < 2 or known[_LOWER].sum() < 2:
         return keep
-    up = np.median(motion[_UPPER][known[_UPPER]], axis=0)
-    down = np.median(motion[_LOWER][known[_LOWER]], axis=0)
+    up = _median(motion[_UPPER][known[_UPPER]], axis=0)
+    down = _median(motion[_LOWER][known[_LOWER]], axis=0)
     if np.linalg.norm(up - down) < 2 * apart:
         return keep
     to_up = np.linalg.norm(motion - up, axis=1)
@@ -918,8 +944,8 @@ def clean_blobs(blobs: Blobs) -> Blobs | None:
     else None."""
     if len(blobs.areas) < N_MARKERS:
         return None
-    keep = blobs.areas >= 0.15 * np.median(blobs.areas)
-    if keep.sum() != N_MARKERS or blobs.areas[keep].max() > 2.3 * np.median(blobs.areas[keep]):
+    keep = blobs.areas >= 0.15 * _median(blobs.areas)
+    if keep.sum() != N_MARKERS or blobs.areas[keep].max() > 2.3 * _median(blobs.areas[keep]):
         return None
     return Blobs(centres=blobs.centres[keep], areas=blobs.areas[keep])
 
@@ -942,11 +968,11 @@ def _first_good(frames, cfg: TrackConfig):
         if clean is not None:
             order = label_markers(clean.centres)
             labelled = clean.centres[order]
-            radius = float(np.sqrt(np.median(clean.areas) / np.pi))
+            radius = float(np.sqrt(_median(clean.areas) / np.pi))
             if _plausible(labelled, np.ones(N_MARKERS, dtype=bool), labelled, radius).all():
                 return buffered, len(buffered) - 1, clean
         if len(blobs.areas):
-            counts.append(int((blobs.areas >= 0.15 * np.median(blobs.areas)).sum()))
+            counts.append(int((blobs.areas >= 0.15 * _median(blobs.areas)).sum()))
         else:
             counts.append(0)
         if len(buffered) >= cfg.start_frames:
