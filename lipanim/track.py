@@ -117,14 +117,44 @@ def _hue_ranges(cfg: TrackConfig) -> list[tuple[int, int]]:
     return [(int(math.ceil(lo)), int(hi))]
 
 
-def colour_mask(image: np.ndarray, cfg: TrackConfig) -> np.ndarray:
-    """(H, W) uint8 mask (255 = marker colour) of an (H, W, 3) uint8 RGB image."""
-    hsv = cv2.cvtColor(np.ascontiguousarray(image), cv2.COLOR_RGB2HSV)
-    s_min, v_min = int(round(cfg.min_saturation * 255)), int(round(cfg.min_value * 255))
-    mask = None
+def colour_mask(image: np.ndarray, cfg: TrackConfig, *, roi=None, stride: int = 1) -> np.ndarray:
+    """(H', W') uint8 mask (255 = marker colour) of every ``stride``-th pixel of an (H, W, 3)
+    uint8 RGB image (in ``roi`` (x0, y0, x1, y1) px if given): OpenCV's 8-bit HSV (hue
+    0 … 179) within the colour's hue ranges, saturation and value at least
+    ``min_saturation`` and ``min_value`` (× 255)."""
+    x0, y0, x1, y1 = (0, 0, image.shape[1], image.shape[0]) if roi is None else roi
+    hues = np.zeros(180, dtype=np.bool_)
     for lo, hi in _hue_ranges(cfg):
-        part = cv2.inRange(hsv, (lo, s_min, v_min), (hi, 255, 255))
-        mask = part if mask is None else cv2.bitwise_or(mask, part)
+        hues[lo:hi + 1] = True
+    return _hsv_mask(np.ascontiguousarray(image), x0, y0, x1, y1, stride, hues,
+                     int(round(cfg.min_saturation * 255)), int(round(cfg.min_value * 255)))
+
+
+# OpenCV's fixed-point tables for 8-bit RGB → HSV (imgproc color_hsv: hsv_shift = 12)
+_SATURATION_DIVISION = np.array([0] + [round((255 << 12) / i) for i in range(1, 256)],
+                                dtype=np.int64)
+_HUE_DIVISION = np.array([0] + [round((180 << 12) / (6.0 * i)) for i in range(1, 256)],
+                         dtype=np.int64)
+
+
+@numba.njit(cache=True, nogil=True)
+def _hsv_mask(image, x0, y0, x1, y1, stride, hues, min_saturation, min_value):
+    """cv2.inRange over cv2.cvtColor(…, COLOR_RGB2HSV) of the sampled pixels, in one pass
+    (bit-exact: OpenCV's integer arithmetic)."""
+    rows, columns = (y1 - y0 + stride - 1) // stride, (x1 - x0 + stride - 1) // stride
+    mask = np.zeros((rows, columns), dtype=np.uint8)
+    for i in range(rows):
+        for j in range(columns):
+            y, x = y0 + i * stride, x0 + j * stride
+            r, g, b = np.int64(image[y, x, 0]), np.int64(image[y, x, 1]), np.int64(image[y, x, 2])
+            v = max(r, g, b)
+            diff = v - min(r, g, b)
+            if v < min_value or (diff * _SATURATION_DIVISION[v] + 2048) >> 12 < min_saturation:
+                continue
+            sixths = g - b if v == r else b - r + 2 * diff if v == g else r - g + 4 * diff
+            h = (sixths * _HUE_DIVISION[diff] + 2048) >> 12
+            if hues[h + 180 if h < 0 else h]:
+                mask[i, j] = 255
     return mask
 
 
@@ -137,12 +167,7 @@ def detect_blobs(frame: np.ndarray, cfg: TrackConfig, *, roi=None, stride: int =
     """
     h, w = frame.shape[:2]
     x0, y0, x1, y1 = (0, 0, w, h) if roi is None else roi
-    if stride > 1:  # copied as whole 3-byte pixels: twice as fast as numpy's bytes
-        pixels = frame.view(np.dtype((np.void, 3))).reshape(h, w)[y0:y1:stride, x0:x1:stride]
-        sampled = np.ascontiguousarray(pixels).view(np.uint8).reshape(*pixels.shape, 3)
-    else:
-        sampled = frame[y0:y1, x0:x1]
-    mask = colour_mask(sampled, cfg)
+    mask = colour_mask(frame, cfg, roi=(x0, y0, x1, y1), stride=stride)
     count, _, stats, centroids = cv2.connectedComponentsWithStats(mask, connectivity=8)
     areas = stats[1:, cv2.CC_STAT_AREA].astype(np.float64) * stride * stride
     keep = (areas >= cfg.min_area) & (areas <= cfg.max_area)

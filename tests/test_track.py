@@ -6,6 +6,7 @@ positions on textured skin, moving, some hidden for a few frames.
 
 import json
 
+import cv2
 import numpy as np
 import pytest
 
@@ -347,3 +348,23 @@ def test_eval_rejects_bad_truth(run, tmp_path):
     truth.write_text(json.dumps({"format": "lipanim.keys", "version": 1}))
     result = run("eval", tracks, "--truth", truth)
     assert result.exit_code == 2 and "expected 'lipanim.truth'" in result.stderr
+
+
+@pytest.mark.parametrize("cfg", [TrackConfig(), TrackConfig(marker_colour="red", hue_tolerance=20),
+                                 TrackConfig(marker_colour="blue", min_saturation=0.2,
+                                             min_value=0.5)])
+def test_colour_mask_is_opencvs_hsv_range_on_every_colour(cfg):
+    """The compiled mask is bit-exact with cv2.cvtColor(RGB2HSV) + cv2.inRange on all 2²⁴
+    colours, and its strided ROI is the strided mask."""
+    every = np.stack(np.meshgrid(*[np.arange(256)] * 3, indexing="ij"), -1).astype(np.uint8)
+    every = every.reshape(4096, 4096, 3)
+    hsv = cv2.cvtColor(every, cv2.COLOR_RGB2HSV)
+    low = (int(round(cfg.min_saturation * 255)), int(round(cfg.min_value * 255)))
+    expected = np.zeros(every.shape[:2], dtype=np.uint8)
+    for lo, hi in tr._hue_ranges(cfg):
+        expected |= cv2.inRange(hsv, (lo, *low), (hi, 255, 255))
+    mask = tr.colour_mask(every, cfg)
+    assert np.array_equal(mask, expected) and 0 < (mask > 0).mean() < 0.3
+    roi = (37, 101, 1000, 2000)
+    assert np.array_equal(tr.colour_mask(every, cfg, roi=roi, stride=3),
+                          expected[101:2000:3, 37:1000:3])
