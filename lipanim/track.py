@@ -168,11 +168,74 @@ def detect_blobs(frame: np.ndarray, cfg: TrackConfig, *, roi=None, stride: int =
     h, w = frame.shape[:2]
     x0, y0, x1, y1 = (0, 0, w, h) if roi is None else roi
     mask = colour_mask(frame, cfg, roi=(x0, y0, x1, y1), stride=stride)
-    count, _, stats, centroids = cv2.connectedComponentsWithStats(mask, connectivity=8)
-    areas = stats[1:, cv2.CC_STAT_AREA].astype(np.float64) * stride * stride
+    areas, centroids = blob_stats(mask)
+    areas *= stride * stride
     keep = (areas >= cfg.min_area) & (areas <= cfg.max_area)
-    centres = centroids[1:][keep] * stride + (x0, y0)
+    centres = centroids[keep] * stride + (x0, y0)
     return Blobs(centres=centres.astype(np.float64), areas=areas[keep])
+
+
+@numba.njit(cache=True, nogil=True)
+def _root(parent, i):
+    while parent[i] != i:
+        parent[i] = parent[parent[i]]
+        i = parent[i]
+    return i
+
+
+@numba.njit(cache=True, nogil=True)
+def blob_stats(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The 8-connected components of ``mask`` != 0 (H, W): areas (N,) px and centroids
+    (N, 2) x, y px, in the raster order of their first pixels (cv2's statistics, without
+    its label image: runs of set pixels joined with those touching them in the row above).
+    """
+    h, w = mask.shape
+    n = 0  # runs of set pixels in the rows
+    for y in range(h):
+        for x in range(w):
+            if mask[y, x] != 0 and (x == 0 or mask[y, x - 1] == 0):
+                n += 1
+    row = np.zeros(n, dtype=np.int64)
+    start = np.zeros(n, dtype=np.int64)
+    stop = np.zeros(n, dtype=np.int64)
+    parent = np.arange(n)
+    k = 0
+    above = 0  # the first run of the row above
+    for y in range(h):
+        first = k
+        x = 0
+        while x < w:
+            if mask[y, x] == 0:
+                x += 1
+                continue
+            row[k], start[k] = y, x
+            while x < w and mask[y, x] != 0:
+                x += 1
+            stop[k] = x
+            for j in range(above, first):  # runs above within one pixel: 8-connected
+                if row[j] == y - 1 and start[j] <= x and stop[j] >= start[k]:
+                    a, b = _root(parent, j), _root(parent, k)
+                    parent[max(a, b)] = min(a, b)
+            k += 1
+        above = first
+    label = np.full(n, -1)
+    count = 0
+    for i in range(n):
+        root = _root(parent, i)
+        if label[root] < 0:
+            label[root] = count
+            count += 1
+        label[i] = label[root]
+    areas = np.zeros(count)
+    centroids = np.zeros((count, 2))
+    for i in range(n):
+        length = stop[i] - start[i]
+        areas[label[i]] += length
+        centroids[label[i], 0] += length * (start[i] + stop[i] - 1) / 2.0
+        centroids[label[i], 1] += length * row[i]
+    for c in range(count):
+        centroids[c] /= areas[c]
+    return areas, centroids
 
 
 def circle_shapes(radii: np.ndarray) -> np.ndarray:

@@ -368,3 +368,19 @@ def test_colour_mask_is_opencvs_hsv_range_on_every_colour(cfg):
     roi = (37, 101, 1000, 2000)
     assert np.array_equal(tr.colour_mask(every, cfg, roi=roi, stride=3),
                           expected[101:2000:3, 37:1000:3])
+
+
+def test_blob_statistics_are_opencvs_connected_components():
+    """Areas and centroids of the 8-connected components equal cv2's (any order) on random
+    masks from sparse specks to one tangled blob, and on an empty one."""
+    rng = np.random.default_rng(4)
+    for _ in range(300):
+        shape = rng.integers(1, 60, size=2)
+        mask = (rng.random(shape) < rng.uniform(0.05, 0.7)).astype(np.uint8) * 255
+        _, _, stats, centroids = cv2.connectedComponentsWithStats(mask, connectivity=8)
+        areas, centres = tr.blob_stats(mask)
+        ours, theirs = np.lexsort(centres.T), np.lexsort(centroids[1:].T)
+        assert np.array_equal(areas[ours], stats[1:, cv2.CC_STAT_AREA][theirs])
+        np.testing.assert_allclose(centres[ours], centroids[1:][theirs], atol=1e-9)
+    areas, centres = tr.blob_stats(np.zeros((5, 7), dtype=np.uint8))
+    assert areas.shape == (0,) and centres.shape == (0, 2)
