@@ -4,7 +4,8 @@ Videos: synthetic discs (tests/trackframes.py: 16 anti-aliased green discs on te
 640×480, sensor noise σ = 4, H.264 round trip, some hidden) and rendered helmet-camera
 sessions (data/sample_sessions/{clean,noisy,hard}, else a 3 s ``lipanim synth`` made in
 bench/out/); the baselines run on the discs and the first rendered session.
-Decoding is timed apart; tracking times are for tracking alone on decoded frames, one run.
+Decoding is timed apart; tracking times are for tracking alone on decoded frames, one run,
+one thread (the per-pixel kernels are numba-compiled, single-threaded).
 The OpenCV baselines (KCF, CSRT; opencv-contrib) get 16 instances started from the *true*
 first-frame boxes (they cannot find markers themselves) and report every frame (they do not
 know when a marker is hidden).
@@ -112,6 +113,11 @@ def main() -> list[str]:
         started = time.perf_counter()
         frames = list(video.read_frames(path))
         decode = len(frames) / (time.perf_counter() - started)
+        if k == 0:  # the compiled kernels load (or compile, once per install) on first use
+            started = time.perf_counter()
+            tr.track(frames[:30], config=TrackConfig())
+            lines += [f"First call (loads the compiled kernels; compiles them once per "
+                      f"install): {time.perf_counter() - started:.2f} s, not counted.", ""]
         truth, visible = truth[:len(frames)], visible[:len(frames)]
         started = time.perf_counter()
         points, _ = tr.track(frames, config=TrackConfig())
