@@ -53,7 +53,7 @@ def test_goal_rmse_noisy():
     assert _result("noisy")["rmse_px_all"] <= 0.5
 
 
-@pytest.mark.xfail(reason="goal not reached: 0.29 px (the left corner pair, H.264 noise)",
+@pytest.mark.xfail(reason="goal not reached: 0.30 px (the left corner pair, H.264 noise)",
                    strict=False)
 def test_goal_rmse_clean():
     assert _result("clean")["rmse_px_all"] <= 0.15
@@ -61,7 +61,7 @@ def test_goal_rmse_clean():
 
 @pytest.mark.parametrize("name", [
     "clean", "noisy",
-    pytest.param("hard", marks=pytest.mark.xfail(reason="goal not reached: 1 swap, 6 of "
+    pytest.param("hard", marks=pytest.mark.xfail(reason="goal not reached: 1 swap, 5 of "
                                                  "822 hidden markers reported", strict=False)),
 ])
 def test_goal_no_swaps_and_occluded_lost(name):
