@@ -41,9 +41,11 @@ Per frame:
    :data:`REFIT_FRAMES` frames, an overlapping pair's two are fitted to their union.
 
 The first frame with 16 apart (within ``start_frames``) is labelled; frames before it are
-tracked backwards from it.
+tracked backwards from it, once :data:`BACKWARD_AFTER` frames after it have shown the mouth's
+shapes (the model that predicts lost markers).
 """
 
+import itertools
 import math
 from collections import deque
 from collections.abc import Callable, Iterable
@@ -69,6 +71,7 @@ OVERLAP_STEP = 1.4  # over-relaxation of the centroid step of overlapping sticke
 OVERLAP_FRACTION = 0.8  # found and lost stickers nearer than this × their semi-axes: unsure
 REFIT_FRAMES = 5  # frames between fits of overlapping pairs' shapes
 MERGED_AREA = 1.5  # a blob of this times a sticker's usual area is two stickers merged
+BACKWARD_AFTER = 60  # frames tracked forward before the ones before the first good frame
 DEFAULTS = TrackConfig()
 
 
@@ -631,6 +634,7 @@ class _Tracker:
 
     def __init__(self, frame_shape, centres, areas, peaks, shapes, cfg: TrackConfig):
         self.cfg = cfg
+        self.first_areas, self.first_peaks, self.first_shapes = areas, peaks, shapes
         self.shapes = shapes.copy()  # (16, 2, 2) px²: each sticker's image ellipse
         self.shape_age = np.full(N_MARKERS, REFIT_FRAMES)  # frames since it was measured
         self.h, self.w = frame_shape[:2]
@@ -1111,30 +1115,36 @@ def track(
     centres, areas, peaks, _, _ = refine_centres(first, centres, shapes, weights=weights,
                                                  reach=1.5)
 
-    points = [centres]
-    confidence = [np.ones(N_MARKERS)]
-    if start > 0:  # frames before the first good one: track backwards from it
-        backward = _Tracker(first.shape, centres, areas, peaks, shapes, cfg)
-        before = [backward.step(f) for f in reversed(buffered[:start])][::-1]
-        points = [p for p, _ in before] + points
-        confidence = [c for _, c in before] + confidence
     forward = _Tracker(first.shape, centres, areas, peaks, shapes, cfg)
-    for frame in buffered[start + 1:]:
-        p, c = forward.step(frame)
-        points.append(p)
-        confidence.append(c)
-    del buffered
-    for frame in counted:
+    after, before = [], None
+    for frame in itertools.chain(buffered[start + 1:], counted):
         if frame.shape != first.shape:
-            raise TrackingError(f"frame {len(points)} is {frame.shape}, the first "
+            raise TrackingError(f"frame {start + 1 + len(after)} is {frame.shape}, the first "
                                 f"{first.shape}")
-        p, c = forward.step(frame)
-        points.append(p)
-        confidence.append(c)
+        after.append(forward.step(frame))
+        if before is None and len(after) >= BACKWARD_AFTER:
+            before, buffered = _backward(buffered[:start], forward, cfg), None
+    if before is None:
+        before = _backward(buffered[:start], forward, cfg)
+    points = [p for p, _ in before] + [centres] + [p for p, _ in after]
+    confidence = [c for _, c in before] + [np.ones(N_MARKERS)] + [c for _, c in after]
     points, confidence = np.stack(points), np.stack(confidence)
     if cfg.smooth > 1:
         points = smooth(points, cfg.smooth)
     return points, confidence
+
+
+def _backward(frames: list, forward: "_Tracker", cfg: TrackConfig) -> list:
+    """(points, confidence) of the ``frames`` before the first good one, tracked backwards
+    from it by a tracker that starts where ``forward`` started, with the mouth shapes that
+    one has seen since (a shape model for the markers it loses)."""
+    if not frames:
+        return []
+    start = forward.history[0].reshape(N_MARKERS, 2)
+    backward = _Tracker(frames[0].shape, start, forward.first_areas, forward.first_peaks,
+                        forward.first_shapes, cfg)
+    backward.history = deque(forward.history, maxlen=forward.history.maxlen)
+    return [backward.step(f) for f in reversed(frames)][::-1]
 
 
 def _counting(iterator, on_frame):

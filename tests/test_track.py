@@ -210,13 +210,17 @@ def test_noisy_tracking_stays_within_a_tenth_of_a_pixel(scene):
     assert evaluate(points, truth, visible)["identity_swaps"] == 0
 
 
-def test_frames_before_the_first_full_view_are_tracked_backwards(scene):
+@pytest.mark.parametrize("count", [30, T])
+def test_frames_before_the_first_full_view_are_tracked_backwards(scene, count):
+    """Labelling waits for a full view; the frames before it are tracked backwards once the
+    forward tracker has seen tr.BACKWARD_AFTER frames (or the video ends first)."""
     truth, visible = scene
-    visible = visible[:30].copy()
+    visible = visible[:count].copy()
     visible[:4, 3] = False  # outer_3 hidden at the start: labelling waits for frame 4
-    points, _ = tr.track(render(truth[:30], visible), config=TrackConfig())
+    visible[1:3, 10] = False  # and inner_2 hidden before it: it must come back, backwards
+    points, _ = tr.track(render(truth[:count], visible), config=TrackConfig())
     np.testing.assert_array_equal(np.isnan(points[..., 0]), ~visible)
-    assert _errors(points, truth[:30], visible).max() < 0.1
+    assert _errors(points, truth[:count], visible).max() < 0.1
 
 
 def test_smoothing_has_no_lag_and_keeps_gaps():

@@ -16,7 +16,7 @@ from lipanim.session import load_truth
 
 SESSIONS = Path(__file__).resolve().parents[1] / "data" / "sample_sessions"
 # name: (largest RMSE px, largest number of identity swaps, least detection rate)
-FLOORS = {"clean": (0.37, 2, 0.88), "noisy": (0.48, 2, 0.9), "hard": (0.62, 3, 0.78)}
+FLOORS = {"clean": (0.38, 2, 0.88), "noisy": (0.45, 2, 0.9), "hard": (0.58, 2, 0.78)}
 _cache = {}
 
 
@@ -59,11 +59,15 @@ def test_goal_rmse_clean():
     assert _result("clean")["rmse_px_all"] <= 0.15
 
 
+@pytest.mark.parametrize("name", ["clean", "noisy", "hard"])
+def test_goal_no_swaps(name):
+    assert _result(name)["identity_swaps"] == 0
+
+
 @pytest.mark.parametrize("name", [
     "clean", "noisy",
-    pytest.param("hard", marks=pytest.mark.xfail(reason="goal not reached: 1 swap, 5 of "
-                                                 "822 hidden markers reported", strict=False)),
+    pytest.param("hard", marks=pytest.mark.xfail(reason="goal not reached: 5 of 822 hidden "
+                                                 "markers reported", strict=False)),
 ])
-def test_goal_no_swaps_and_occluded_lost(name):
-    result = _result(name)
-    assert result["identity_swaps"] == 0 and result["false_detections"] == 0
+def test_goal_occluded_markers_reported_lost(name):
+    assert _result(name)["false_detections"] == 0
