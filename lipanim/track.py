@@ -502,25 +502,52 @@ def fit_overlapping_pair(frame: np.ndarray, centres: np.ndarray, shapes: np.ndar
         return centres, shapes, np.inf
     observed = np.clip(observed / np.percentile(observed[observed > 0], 90), 0.0, 1.0)
 
-    def union(params):  # (P, 10) → (P, N)
-        return np.maximum(_soft_coverage(px, py, params[:, :5]),
-                          _soft_coverage(px, py, params[:, 5:]))
+    theta, error = _fit_union(px, py, observed, theta, iterations)
+    found = np.array([theta[:2], theta[5:7]])
+    fitted_shapes = np.array([_ellipse_shape(theta[:5]), _ellipse_shape(theta[5:])])
+    return found, fitted_shapes, math.sqrt(error / len(observed))
 
-    steps = np.where(np.arange(10) % 5 < 2, 0.05, np.abs(theta) * 1e-3 + 1e-6)
-    model = union(theta[None])[0]
-    error = float(((model - observed) ** 2).sum())
+
+@numba.njit(cache=True, nogil=True)
+def _union(px, py, theta):
+    """(N,): the larger of the two ellipses' (``theta`` (10,): two :func:`_ellipse_parameters`)
+    soft coverages of the pixels at ``px``, ``py`` (N,) px."""
+    out = np.zeros(len(px))
+    for n in range(len(px)):
+        a = _outside(px[n], py[n], theta[0], theta[1], theta[2], theta[3], 0.0, theta[4])
+        b = _outside(px[n], py[n], theta[5], theta[6], theta[7], theta[8], 0.0, theta[9])
+        out[n] = min(max(0.5 - min(a, b), 0.0), 1.0)
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _fit_union(px, py, observed, theta, iterations):
+    """Levenberg–Marquardt of :func:`_union` to ``observed`` (N,) coverage from ``theta``
+    (10,), forward-difference Jacobian, at most ``iterations`` steps (stops when a step
+    gains under 0.01 %): the fitted parameters and the squared error."""
+    steps = np.zeros(10)
+    for p in range(10):
+        steps[p] = 0.05 if p % 5 < 2 else abs(theta[p]) * 1e-3 + 1e-6
+    model = _union(px, py, theta)
+    error = ((model - observed) ** 2).sum()
     damping = 1e-3
+    jacobian = np.zeros((10, len(px)))
     for _ in range(iterations):
         before = error
-        jacobian = (union(theta[None] + np.diag(steps)) - model[None]) / steps[:, None]
+        for p in range(10):
+            moved = theta.copy()
+            moved[p] += steps[p]
+            jacobian[p] = (_union(px, py, moved) - model) / steps[p]
         normal = jacobian @ jacobian.T
         gradient = jacobian @ (observed - model)
         for _ in range(5):
-            trial = theta + np.linalg.solve(
-                normal + damping * np.diag(np.diag(normal) + 1e-9), gradient)
-            if (trial[[2, 4, 7, 9]] > 0).all():
-                fitted = union(trial[None])[0]
-                trial_error = float(((fitted - observed) ** 2).sum())
+            damped = normal.copy()
+            for p in range(10):
+                damped[p, p] += damping * (normal[p, p] + 1e-9)
+            trial = theta + np.linalg.solve(damped, gradient)
+            if trial[2] > 0 and trial[4] > 0 and trial[7] > 0 and trial[9] > 0:
+                fitted = _union(px, py, trial)
+                trial_error = ((fitted - observed) ** 2).sum()
                 if trial_error < error:
                     theta, model, error = trial, fitted, trial_error
                     damping = max(damping / 3.0, 1e-6)
@@ -528,9 +555,7 @@ def fit_overlapping_pair(frame: np.ndarray, centres: np.ndarray, shapes: np.ndar
             damping *= 10.0
         if error > (1.0 - 1e-4) * before:
             break  # converged, or no step down
-    found = np.array([theta[:2], theta[5:7]])
-    fitted_shapes = np.array([_ellipse_shape(theta[:5]), _ellipse_shape(theta[5:])])
-    return found, fitted_shapes, math.sqrt(error / len(observed))
+    return theta, error
 
 
 def _ellipse_parameters(centre: np.ndarray, shape: np.ndarray) -> np.ndarray:

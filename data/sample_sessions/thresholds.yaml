@@ -1,24 +1,25 @@
 # `make regress`: upper limits per session and metric (lipanim.sessions.METRICS), each about
 # 1.25x what the pipeline measured when the limit was set (2026-12-13, session 2: sessions
-# regenerated with stickers centred on their markers and the jaw opening down and back).
+# regenerated with stickers centred on their markers and the jaw opening down and back;
+# session 3: tracking limits tightened, hard's first frames tracked with the shape model).
 # Tighten as stages improve; a value above its limit is a regression (exit code 1).
 clean:
-  track_rmse_px: 0.37
-  identity_swaps: 2
+  track_rmse_px: 0.38
+  identity_swaps: 1
   lift_mean_mm: 0.33
   interp_mean_mm: 0.69
   interp_max_mm: 7.1
   mesh_mean_mm: 0.28
 noisy:
-  track_rmse_px: 0.49
-  identity_swaps: 2
+  track_rmse_px: 0.45
+  identity_swaps: 1
   lift_mean_mm: 0.38
   interp_mean_mm: 0.61
   interp_max_mm: 4.4
   mesh_mean_mm: 0.25
 hard:
-  track_rmse_px: 0.62
-  identity_swaps: 3
+  track_rmse_px: 0.58
+  identity_swaps: 1
   lift_mean_mm: 0.6
   interp_mean_mm: 1.42
   interp_max_mm: 16.4
