@@ -4,8 +4,8 @@ Videos: synthetic discs (tests/trackframes.py: 16 anti-aliased green discs on te
 640×480, sensor noise σ = 4, H.264 round trip, some hidden) and rendered helmet-camera
 sessions (data/sample_sessions/{clean,noisy,hard}, else a 3 s ``lipanim synth`` made in
 bench/out/); the baselines run on the discs and the first rendered session.
-Decoding is timed apart; tracking times are for tracking alone on decoded frames, one run,
-one thread (the per-pixel kernels are numba-compiled, single-threaded).
+Decoding is timed apart; tracking times are for tracking alone on decoded frames, the median
+of 3 runs, one thread (the per-pixel kernels are numba-compiled, single-threaded).
 The OpenCV baselines (KCF, CSRT; opencv-contrib) get 16 instances started from the *true*
 first-frame boxes (they cannot find markers themselves) and report every frame (they do not
 know when a marker is hidden).
@@ -31,6 +31,7 @@ from tests.trackframes import mouth_motion, render  # noqa: E402
 
 OUT = Path(__file__).resolve().parent / "out"
 BASELINE_FRAMES = 90
+RUNS = 3  # tracking runs per video: the median rate (the machine is shared)
 
 
 def _discs_session():
@@ -105,8 +106,8 @@ def _row(name, fps, points, truth, visible) -> str:
 
 def main() -> list[str]:
     lines = ["Tracking (`lipanim track`): frames/s of tracking alone (decoded frames in memory, "
-             "1 process), error against truth on visible markers; misplaced = tracked > 2 px "
-             "from the truth; baselines over the first "
+             f"1 process, median of {RUNS} runs), error against truth on visible markers; "
+             "misplaced = tracked > 2 px from the truth; baselines over the first "
              f"{BASELINE_FRAMES} frames, started from the true positions.", ""]
     for k, (name, path, truth, visible) in enumerate(
             [_discs_session(), *_rendered_sessions()]):
@@ -119,9 +120,12 @@ def main() -> list[str]:
             lines += [f"First call (loads the compiled kernels; compiles them once per "
                       f"install): {time.perf_counter() - started:.2f} s, not counted.", ""]
         truth, visible = truth[:len(frames)], visible[:len(frames)]
-        started = time.perf_counter()
-        points, _ = tr.track(frames, config=TrackConfig())
-        fps = len(frames) / (time.perf_counter() - started)
+        rates = []
+        for _ in range(RUNS):
+            started = time.perf_counter()
+            points, _ = tr.track(frames, config=TrackConfig())
+            rates.append(len(frames) / (time.perf_counter() - started))
+        fps = float(np.median(rates))
         h, w = frames[0].shape[:2]
         lines += [f"{name}: {len(frames)} frames {w}×{h}, decoding (PyAV) {decode:,.0f} "
                   "frames/s", "",
