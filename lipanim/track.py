@@ -270,6 +270,7 @@ def ellipse_frames(shapes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def refine_centres(
     frame: np.ndarray, centres: np.ndarray, shapes: np.ndarray, *, weights: np.ndarray,
     active: np.ndarray | None = None, iterations: int = 4, reach: float = 3.0,
+    caps: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Sub-pixel centres (M, 2) px of stickers near ``centres`` whose images are ellipses of
     second moments ``shapes`` (M, 2, 2) px² (:func:`circle_shapes` for discs).
@@ -282,7 +283,9 @@ def refine_centres(
     overlap each is seen whole and the union shows: a pixel that an ``active`` (M,)
     neighbour's ellipse covers more than this one's counts by this one's share (its
     predicted coverage over the neighbour's), so a pixel of both counts fully to each and
-    one of the neighbour's alone not at all. Iterated ``iterations`` times, all stickers at
+    one of the neighbour's alone not at all; there its weight is capped at ``caps`` (M,)
+    (its own contrast when whole: the sticker in front may be lit brighter, and would pull
+    the centre towards itself). Iterated ``iterations`` times, all stickers at
     once, in windows about the starting ``centres``; overlapping ones step
     :data:`OVERLAP_STEP` times their centroid's move (they pull each other along).
 
@@ -302,7 +305,8 @@ def refine_centres(
     half = int(math.ceil(semi_major.max() + reach + 1.5)) + 2
     c, total, peak, moments, shared = _refine(
         np.ascontiguousarray(frame), np.asarray(weights, dtype=np.float64), c, unit,
-        semi_major, active, half, iterations, float(reach), OVERLAP_STEP)
+        semi_major, active, half, iterations, float(reach), OVERLAP_STEP,
+        np.full(m, np.inf) if caps is None else np.asarray(caps, dtype=np.float64))
     area = np.where(peak > 0, total / np.where(peak > 0, peak, 1.0), 0.0)
     return c, area, peak, moments, shared
 
@@ -381,7 +385,7 @@ def _thresholds(frame, starts, half, weights):
 
 @numba.njit(cache=True, nogil=True)
 def _refine(frame, weights, centres, unit, semi, active, half, iterations, reach,
-            overlap_step):
+            overlap_step, caps):
     """The iterations of :func:`refine_centres` (see there): ``unit`` (M, 2, 2) maps each
     ellipse onto the unit disc, ``semi`` (M,) px are their semi-major axes, ``half`` px the
     half-size of the windows about the rounded starting ``centres`` (M, 2) px. Returns the
@@ -434,6 +438,8 @@ def _refine(frame, weights, centres, unit, semi, active, half, iterations, reach
                         others = max(others, min(theirs, 1.0))
                     cut += min(own, others)
                     value = _colour(frame, y, x, weights) - thresh[i]
+                    if others > 0.0:
+                        value = min(value, caps[i])
                     if value <= 0.0:
                         continue
                     v = value * (own / max(others, 1e-6) if others > own else 1.0)
@@ -768,7 +774,7 @@ class _Tracker:
             order = label_markers(clean.centres)
             est, area, peak, shape, shared = refine_centres(
                 frame, clean.centres[order], self.shapes, weights=self.weights, reach=1.5,
-                iterations=3)
+                iterations=3, caps=self.ref_peak)
             moved = np.linalg.norm(est - pred, axis=1)
             ok = area >= cfg.min_area_ratio * self.ref_area
             everyone = np.ones(N_MARKERS, dtype=bool)
@@ -778,7 +784,8 @@ class _Tracker:
         if clean is None:
             pred = self._align(pred, seen, blobs)
             est, area, peak, shape, shared = refine_centres(
-                frame, pred, self.shapes, weights=self.weights, reach=4.0, iterations=3)
+                frame, pred, self.shapes, weights=self.weights, reach=4.0, iterations=3,
+                caps=self.ref_peak)
             moved = np.linalg.norm(est - pred, axis=1)
             ok = ((area >= cfg.min_area_ratio * self.ref_area)
                   & (peak >= 0.5 * self.ref_peak) & (moved <= gates))
@@ -786,7 +793,7 @@ class _Tracker:
             there = ok | ((peak >= 0.5 * self.ref_peak) & (area >= 0.25 * self.ref_area))
             est, area, peak, shape, shared = refine_centres(
                 frame, est, self.shapes, weights=self.weights, active=there, iterations=1,
-                reach=1.5)
+                reach=1.5, caps=self.ref_peak)
             ok &= (area >= cfg.min_area_ratio * self.ref_area) & (peak >= 0.5 * self.ref_peak)
             ok &= _moves_with_its_lip(est - self.pos, ok)
         # each marker nearest its own prediction (else it took a neighbour's sticker)

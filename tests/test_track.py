@@ -44,21 +44,22 @@ def test_colour_weights_are_the_hue_minus_its_grey():
         (0, 10), (170, 179)]
 
 
-def _ellipses(centres, shapes, size=(60, 80), samples=8):
-    """(H, W, 3) uint8: green ellipses (second moments ``shapes`` (N, 2, 2) px² about
-    ``centres`` (N, 2) px) on flat skin, anti-aliased by supersampling; later ones in front."""
+def _ellipses(centres, shapes, size=(60, 80), samples=8, colours=None):
+    """(H, W, 3) uint8: ellipses (second moments ``shapes`` (N, 2, 2) px² about ``centres``
+    (N, 2) px; RGB ``colours``, all sticker green by default) on flat skin, anti-aliased by
+    supersampling; later ones in front."""
     h, w = size
     sub = (np.arange(samples) + 0.5) / samples - 0.5
     ys, xs = np.mgrid[0:h * samples, 0:w * samples]
     px, py = xs // samples + sub[xs % samples], ys // samples + sub[ys % samples]
-    cover = np.zeros((h * samples, w * samples), dtype=bool)
-    for c, s in zip(centres, shapes, strict=True):
+    image = np.zeros((h * samples, w * samples, 3))
+    image[:] = (222.0, 171.0, 143.0)  # skin
+    colours = [(40.0, 200.0, 70.0)] * len(centres) if colours is None else colours
+    for c, s, colour in zip(centres, shapes, colours, strict=True):
         q = np.linalg.inv(4.0 * np.asarray(s))
         dx, dy = px - c[0], py - c[1]
-        cover |= q[0, 0] * dx * dx + 2 * q[0, 1] * dx * dy + q[1, 1] * dy * dy <= 1.0
-    alpha = cover.reshape(h, samples, w, samples).mean(axis=(1, 3))[..., None]
-    skin, green = np.array([222.0, 171.0, 143.0]), np.array([40.0, 200.0, 70.0])
-    return np.rint(skin * (1 - alpha) + green * alpha).astype(np.uint8)
+        image[q[0, 0] * dx * dx + 2 * q[0, 1] * dx * dy + q[1, 1] * dy * dy <= 1.0] = colour
+    return np.rint(image.reshape(h, samples, w, samples, 3).mean(axis=(1, 3))).astype(np.uint8)
 
 
 def _ellipse_shape(a, b, angle):
@@ -90,6 +91,24 @@ def test_refined_centres_of_ellipses_that_touch_or_overlap(case):
     discs = tr.circle_shapes(np.sqrt(4 * np.sqrt(np.linalg.det(shapes))))
     off, *_ = tr.refine_centres(image, start, discs, weights=tr.colour_weights("green"))
     assert np.abs(off - centres).max() > 0.1
+
+
+def test_a_brighter_sticker_in_front_does_not_pull_the_one_behind():
+    """The corner pair: the inner sticker overlaps the outer one and is lit brighter. Where
+    they overlap, the one behind counts at most its own contrast (``caps``): 1.9 px off
+    without, 0.05 px with."""
+    centres = np.array([[30.3, 30.2], [39.6, 31.5]])
+    shapes = np.array([_ellipse_shape(12, 4, 0.2), _ellipse_shape(4, 9, 0.1)])
+    weights = tr.colour_weights("green")
+    behind = _ellipses(centres[:1], shapes[:1])
+    contrast = tr.refine_centres(behind, centres[:1], shapes[:1], weights=weights)[2][0]
+    image = _ellipses(centres, shapes, colours=[(40, 200, 70), (30, 255, 60)])
+    start = centres + 0.5
+    pulled = tr.refine_centres(image, start, shapes, weights=weights)[0]
+    capped = tr.refine_centres(image, start, shapes, weights=weights,
+                               caps=np.array([contrast, np.inf]))[0]
+    assert np.abs(pulled[0] - centres[0]).max() > 1.0
+    assert np.abs(capped - centres).max() < 0.08
 
 
 def test_the_shapes_of_two_overlapping_stickers_are_fitted_from_their_outline():
