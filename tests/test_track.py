@@ -6,10 +6,10 @@ positions on textured skin, moving, some hidden for a few frames.
 
 import json
 
-import cv2
 import numpy as np
 import pytest
 
+from lipanim import stickers as st
 from lipanim import track as tr
 from lipanim.config import TrackConfig
 from lipanim.evaluate import evaluate
@@ -35,103 +35,6 @@ def scene():
 
 def _errors(points, truth, visible):
     return np.linalg.norm(points - truth, axis=-1)[visible]
-
-
-def test_colour_weights_are_the_hue_minus_its_grey():
-    np.testing.assert_allclose(tr.colour_weights("green"), [-1 / 3, 2 / 3, -1 / 3], atol=1e-7)
-    np.testing.assert_allclose(tr.colour_weights("yellow"), [1 / 3, 1 / 3, -2 / 3], atol=1e-7)
-    assert tr._hue_ranges(TrackConfig(marker_colour="red", hue_tolerance=20)) == [
-        (0, 10), (170, 179)]
-
-
-def _ellipses(centres, shapes, size=(60, 80), samples=8, colours=None):
-    """(H, W, 3) uint8: ellipses (second moments ``shapes`` (N, 2, 2) px² about ``centres``
-    (N, 2) px; RGB ``colours``, all sticker green by default) on flat skin, anti-aliased by
-    supersampling; later ones in front."""
-    h, w = size
-    sub = (np.arange(samples) + 0.5) / samples - 0.5
-    ys, xs = np.mgrid[0:h * samples, 0:w * samples]
-    px, py = xs // samples + sub[xs % samples], ys // samples + sub[ys % samples]
-    image = np.zeros((h * samples, w * samples, 3))
-    image[:] = (222.0, 171.0, 143.0)  # skin
-    colours = [(40.0, 200.0, 70.0)] * len(centres) if colours is None else colours
-    for c, s, colour in zip(centres, shapes, colours, strict=True):
-        q = np.linalg.inv(4.0 * np.asarray(s))
-        dx, dy = px - c[0], py - c[1]
-        image[q[0, 0] * dx * dx + 2 * q[0, 1] * dx * dy + q[1, 1] * dy * dy <= 1.0] = colour
-    return np.rint(image.reshape(h, samples, w, samples, 3).mean(axis=(1, 3))).astype(np.uint8)
-
-
-def _ellipse_shape(a, b, angle):
-    """Second moments (2, 2) px² of a uniform ellipse with semi-axes a, b px, turned by angle."""
-    r = np.array([[np.cos(angle), -np.sin(angle)], [np.sin(angle), np.cos(angle)]])
-    return r @ np.diag([a * a / 4, b * b / 4]) @ r.T
-
-
-@pytest.mark.parametrize("case", ["elongated", "touching unequal", "overlapping equal"])
-def test_refined_centres_of_ellipses_that_touch_or_overlap(case):
-    """Stickers seen at a slant are ellipses; at the mouth corners and closed lips they touch
-    or overlap. Known shapes give their centres to a few hundredths of a pixel."""
-    flat, round_ = _ellipse_shape(12, 4, 0.3), _ellipse_shape(7, 7, 0)
-    centres, shapes = {
-        "elongated": ([[40.3, 30.6]], [_ellipse_shape(14, 4, 0.5)]),
-        "touching unequal": ([[40.2, 20.4], [40.6, 31.7]], [round_, flat]),
-        "overlapping equal": ([[30.3, 30.2], [44.1, 31.5]], [flat, flat]),
-    }[case]
-    centres, shapes = np.array(centres), np.array(shapes)
-    image = _ellipses(centres, shapes)
-    start = centres + np.array([1.2, -0.9])
-    found, area, _, moments, cut = tr.refine_centres(image, start, shapes,
-                                                     weights=tr.colour_weights("green"))
-    assert np.abs(found - centres).max() < 0.06, found - centres
-    assert np.allclose(area, np.pi * 4 * np.sqrt(np.linalg.det(shapes)), rtol=0.06)
-    if case == "elongated":  # a sticker seen whole shows its shape
-        assert cut[0] == 0 and np.allclose(moments[0], shapes[0], rtol=0.08, atol=0.3)
-    # round stickers of the area-equal radius instead are off by much more
-    discs = tr.circle_shapes(np.sqrt(4 * np.sqrt(np.linalg.det(shapes))))
-    off, *_ = tr.refine_centres(image, start, discs, weights=tr.colour_weights("green"))
-    assert np.abs(off - centres).max() > 0.1
-
-
-def test_a_brighter_sticker_in_front_does_not_pull_the_one_behind():
-    """The corner pair: the inner sticker overlaps the outer one and is lit brighter. Where
-    they overlap, the one behind counts at most its own contrast (``caps``): 1.9 px off
-    without, 0.05 px with."""
-    centres = np.array([[30.3, 30.2], [39.6, 31.5]])
-    shapes = np.array([_ellipse_shape(12, 4, 0.2), _ellipse_shape(4, 9, 0.1)])
-    weights = tr.colour_weights("green")
-    behind = _ellipses(centres[:1], shapes[:1])
-    contrast = tr.refine_centres(behind, centres[:1], shapes[:1], weights=weights)[2][0]
-    image = _ellipses(centres, shapes, colours=[(40, 200, 70), (30, 255, 60)])
-    start = centres + 0.5
-    pulled = tr.refine_centres(image, start, shapes, weights=weights)[0]
-    capped = tr.refine_centres(image, start, shapes, weights=weights,
-                               caps=np.array([contrast, np.inf]))[0]
-    assert np.abs(pulled[0] - centres[0]).max() > 1.0
-    assert np.abs(capped - centres).max() < 0.08
-
-
-def test_the_shapes_of_two_overlapping_stickers_are_fitted_from_their_outline():
-    """A corner pair always overlaps: its shapes come from the union's outline, which then
-    gives the centres to a fifth of a pixel where round shapes miss by two."""
-    truth = np.array([_ellipse_shape(13, 5, 0.6), _ellipse_shape(5, 9, 0.1)])
-    centres = np.array([[30.4, 30.7], [41.2, 33.1]])
-    image = _ellipses(centres, truth)
-    discs = tr.circle_shapes(np.full(2, 8.0))
-    start = centres + np.array([[0.8, -0.6], [-0.7, 0.5]])
-    found, shapes, residual = tr.fit_overlapping_pair(image, start, discs,
-                                                      weights=tr.colour_weights("green"))
-    assert residual < 0.05
-    assert np.abs(found - centres).max() < 0.2
-    np.testing.assert_allclose(shapes, truth, atol=0.06 * np.abs(truth).max())
-    weights = tr.colour_weights("green")
-    fitted, *_ = tr.refine_centres(image, start, shapes, weights=weights)
-    rounded, *_ = tr.refine_centres(image, start, discs, weights=weights)
-    assert np.abs(fitted - centres).max() < 0.2 < 1.0 < np.abs(rounded - centres).max()
-    # nothing to fit (no sticker there, off the image): the start back, an infinite residual
-    for where in (start + 100.0, start - 100.0, start + [0.0, 200.0]):
-        back, same, residual = tr.fit_overlapping_pair(image, where, discs, weights=weights)
-        assert residual == np.inf and np.array_equal(back, where) and same is discs
 
 
 def test_predicted_lips_that_cross_are_moved_apart_by_their_share_of_the_speed():
@@ -179,7 +82,7 @@ def test_a_found_sticker_over_a_lost_ones_place_is_not_trusted():
     the found one's centre is pulled towards it, so it is not reported either."""
     from types import SimpleNamespace
 
-    tracker = SimpleNamespace(shapes=tr.circle_shapes(np.full(16, 8.0)))  # 8 px discs
+    tracker = SimpleNamespace(shapes=st.circle_shapes(np.full(16, 8.0)))  # 8 px discs
     est = mouth_motion(1, seed=3)[0]
     pred = est.copy()
     ok = np.ones(16, dtype=bool)
@@ -371,39 +274,3 @@ def test_eval_rejects_bad_truth(run, tmp_path):
     truth.write_text(json.dumps({"format": "lipanim.keys", "version": 1}))
     result = run("eval", tracks, "--truth", truth)
     assert result.exit_code == 2 and "expected 'lipanim.truth'" in result.stderr
-
-
-@pytest.mark.parametrize("cfg", [TrackConfig(), TrackConfig(marker_colour="red", hue_tolerance=20),
-                                 TrackConfig(marker_colour="blue", min_saturation=0.2,
-                                             min_value=0.5)])
-def test_colour_mask_is_opencvs_hsv_range_on_every_colour(cfg):
-    """The compiled mask is bit-exact with cv2.cvtColor(RGB2HSV) + cv2.inRange on all 2²⁴
-    colours, and its strided ROI is the strided mask."""
-    every = np.stack(np.meshgrid(*[np.arange(256)] * 3, indexing="ij"), -1).astype(np.uint8)
-    every = every.reshape(4096, 4096, 3)
-    hsv = cv2.cvtColor(every, cv2.COLOR_RGB2HSV)
-    low = (int(round(cfg.min_saturation * 255)), int(round(cfg.min_value * 255)))
-    expected = np.zeros(every.shape[:2], dtype=np.uint8)
-    for lo, hi in tr._hue_ranges(cfg):
-        expected |= cv2.inRange(hsv, (lo, *low), (hi, 255, 255))
-    mask = tr.colour_mask(every, cfg)
-    assert np.array_equal(mask, expected) and 0 < (mask > 0).mean() < 0.3
-    roi = (37, 101, 1000, 2000)
-    assert np.array_equal(tr.colour_mask(every, cfg, roi=roi, stride=3),
-                          expected[101:2000:3, 37:1000:3])
-
-
-def test_blob_statistics_are_opencvs_connected_components():
-    """Areas and centroids of the 8-connected components equal cv2's (any order) on random
-    masks from sparse specks to one tangled blob, and on an empty one."""
-    rng = np.random.default_rng(4)
-    for _ in range(300):
-        shape = rng.integers(1, 60, size=2)
-        mask = (rng.random(shape) < rng.uniform(0.05, 0.7)).astype(np.uint8) * 255
-        _, _, stats, centroids = cv2.connectedComponentsWithStats(mask, connectivity=8)
-        areas, centres = tr.blob_stats(mask)
-        ours, theirs = np.lexsort(centres.T), np.lexsort(centroids[1:].T)
-        assert np.array_equal(areas[ours], stats[1:, cv2.CC_STAT_AREA][theirs])
-        np.testing.assert_allclose(centres[ours], centroids[1:][theirs], atol=1e-9)
-    areas, centres = tr.blob_stats(np.zeros((5, 7), dtype=np.uint8))
-    assert areas.shape == (0,) and centres.shape == (0, 2)

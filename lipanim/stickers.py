@@ -1,0 +1,531 @@
+"""Sticker images (SPEC §1 step 1): the colour mask, blobs, sub-pixel centres and shapes.
+
+Frames are (H, W, 3) uint8 RGB. Image space (SPEC §2): pixels, origin at the centre of the
+top-left pixel, x right, y down, so pixel (row i, column j) is the point (j, i). A sticker's
+image is an ellipse, given by its second moments (2, 2) px² (a uniform disc of radius r has
+r²/4 · I). Pure functions over numpy arrays; the per-pixel loops are compiled with numba
+(fused loops over each sticker's pixels instead of numpy's passes over whole windows, ~10
+times faster; compiled once per install, cached in ``__pycache__``).
+"""
+
+import math
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+from lipanim.config import TrackConfig
+
+# Hue (degrees) of each marker colour's centre.
+HUES = {"red": 0.0, "yellow": 60.0, "green": 120.0, "cyan": 180.0, "blue": 240.0,
+        "magenta": 300.0}
+OVERLAP_STEP = 1.4  # over-relaxation of the centroid step of overlapping stickers
+
+
+@dataclass(frozen=True)
+class Blobs:
+    """Candidate markers in one frame: ``centres`` (N, 2) px, ``areas`` (N,) px²."""
+
+    centres: np.ndarray
+    areas: np.ndarray
+
+
+# --------------------------------------------------------------------------------------------
+# Colour
+
+
+def colour_weights(colour: str) -> np.ndarray:
+    """(3,) float32: RGB projection whose value grows linearly with the sticker's coverage.
+
+    The pure colour of the hue minus its grey level: for green (-1/3, 2/3, -1/3). A pixel that
+    mixes sticker and skin by coverage a projects to a·w_sticker + (1 − a)·w_skin.
+    """
+    h = HUES[colour] / 60.0
+    rgb = np.array([_hue_channel(h, 5.0), _hue_channel(h, 3.0), _hue_channel(h, 1.0)])
+    return (rgb - rgb.mean()).astype(np.float32)
+
+
+def _hue_channel(h: float, shift: float) -> float:
+    k = (shift + h) % 6.0
+    return 1.0 - max(0.0, min(k, 4.0 - k, 1.0))
+
+
+def _hue_ranges(cfg: TrackConfig) -> list[tuple[int, int]]:
+    """OpenCV hue ranges (0 … 179) covering HUES[colour] ± hue_tolerance."""
+    lo = (HUES[cfg.marker_colour] - cfg.hue_tolerance) / 2.0
+    hi = (HUES[cfg.marker_colour] + cfg.hue_tolerance) / 2.0
+    if cfg.hue_tolerance >= 90:
+        return [(0, 179)]
+    if lo < 0:
+        return [(0, int(hi)), (int(math.ceil(lo + 180)), 179)]
+    if hi > 179:
+        return [(int(math.ceil(lo)), 179), (0, int(hi - 180))]
+    return [(int(math.ceil(lo)), int(hi))]
+
+
+def colour_mask(image: np.ndarray, cfg: TrackConfig, *, roi=None, stride: int = 1) -> np.ndarray:
+    """(H', W') uint8 mask (255 = marker colour) of every ``stride``-th pixel of an (H, W, 3)
+    uint8 RGB image (in ``roi`` (x0, y0, x1, y1) px if given): OpenCV's 8-bit HSV (hue
+    0 … 179) within the colour's hue ranges, saturation and value at least
+    ``min_saturation`` and ``min_value`` (× 255)."""
+    x0, y0, x1, y1 = (0, 0, image.shape[1], image.shape[0]) if roi is None else roi
+    hues = np.zeros(180, dtype=np.bool_)
+    for lo, hi in _hue_ranges(cfg):
+        hues[lo:hi + 1] = True
+    return _hsv_mask(np.ascontiguousarray(image), x0, y0, x1, y1, stride, hues,
+                     int(round(cfg.min_saturation * 255)), int(round(cfg.min_value * 255)))
+
+
+# OpenCV's fixed-point tables for 8-bit RGB → HSV (imgproc color_hsv: hsv_shift = 12)
+_SATURATION_DIVISION = np.array([0] + [round((255 << 12) / i) for i in range(1, 256)],
+                                dtype=np.int64)
+_HUE_DIVISION = np.array([0] + [round((180 << 12) / (6.0 * i)) for i in range(1, 256)],
+                         dtype=np.int64)
+
+
+@numba.njit(cache=True, nogil=True)
+def _hsv_mask(image, x0, y0, x1, y1, stride, hues, min_saturation, min_value):
+    """cv2.inRange over cv2.cvtColor(…, COLOR_RGB2HSV) of the sampled pixels, in one pass
+    (bit-exact: OpenCV's integer arithmetic)."""
+    rows, columns = (y1 - y0 + stride - 1) // stride, (x1 - x0 + stride - 1) // stride
+    mask = np.zeros((rows, columns), dtype=np.uint8)
+    for i in range(rows):
+        for j in range(columns):
+            y, x = y0 + i * stride, x0 + j * stride
+            r, g, b = np.int64(image[y, x, 0]), np.int64(image[y, x, 1]), np.int64(image[y, x, 2])
+            v = max(r, g, b)
+            diff = v - min(r, g, b)
+            if v < min_value or (diff * _SATURATION_DIVISION[v] + 2048) >> 12 < min_saturation:
+                continue
+            sixths = g - b if v == r else b - r + 2 * diff if v == g else r - g + 4 * diff
+            h = (sixths * _HUE_DIVISION[diff] + 2048) >> 12
+            if hues[h + 180 if h < 0 else h]:
+                mask[i, j] = 255
+    return mask
+
+
+def detect_blobs(frame: np.ndarray, cfg: TrackConfig, *, roi=None, stride: int = 1) -> Blobs:
+    """Blobs of the marker colour in ``frame`` (H, W, 3) uint8: coarse centres in full px.
+
+    ``roi`` (x0, y0, x1, y1) px limits the search; ``stride`` samples every n-th pixel (the
+    areas are scaled back to full-resolution px²). Blobs outside [min_area, max_area] are
+    dropped.
+    """
+    h, w = frame.shape[:2]
+    x0, y0, x1, y1 = (0, 0, w, h) if roi is None else roi
+    mask = colour_mask(frame, cfg, roi=(x0, y0, x1, y1), stride=stride)
+    areas, centroids = blob_stats(mask)
+    areas *= stride * stride
+    keep = (areas >= cfg.min_area) & (areas <= cfg.max_area)
+    centres = centroids[keep] * stride + (x0, y0)
+    return Blobs(centres=centres.astype(np.float64), areas=areas[keep])
+
+
+@numba.njit(cache=True, nogil=True)
+def _root(parent, i):
+    while parent[i] != i:
+        parent[i] = parent[parent[i]]
+        i = parent[i]
+    return i
+
+
+@numba.njit(cache=True, nogil=True)
+def blob_stats(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The 8-connected components of ``mask`` != 0 (H, W): areas (N,) px and centroids
+    (N, 2) x, y px, in the raster order of their first pixels (cv2's statistics, without
+    its label image: runs of set pixels joined with those touching them in the row above).
+    """
+    h, w = mask.shape
+    n = 0  # runs of set pixels in the rows
+    for y in range(h):
+        for x in range(w):
+            if mask[y, x] != 0 and (x == 0 or mask[y, x - 1] == 0):
+                n += 1
+    row = np.zeros(n, dtype=np.int64)
+    start = np.zeros(n, dtype=np.int64)
+    stop = np.zeros(n, dtype=np.int64)
+    parent = np.arange(n)
+    k = 0
+    above = 0  # the first run of the row above
+    for y in range(h):
+        first = k
+        x = 0
+        while x < w:
+            if mask[y, x] == 0:
+                x += 1
+                continue
+            row[k], start[k] = y, x
+            while x < w and mask[y, x] != 0:
+                x += 1
+            stop[k] = x
+            for j in range(above, first):  # runs above within one pixel: 8-connected
+                if row[j] == y - 1 and start[j] <= x and stop[j] >= start[k]:
+                    a, b = _root(parent, j), _root(parent, k)
+                    parent[max(a, b)] = min(a, b)
+            k += 1
+        above = first
+    label = np.full(n, -1)
+    count = 0
+    for i in range(n):
+        root = _root(parent, i)
+        if label[root] < 0:
+            label[root] = count
+            count += 1
+        label[i] = label[root]
+    areas = np.zeros(count)
+    centroids = np.zeros((count, 2))
+    for i in range(n):
+        length = stop[i] - start[i]
+        areas[label[i]] += length
+        centroids[label[i], 0] += length * (start[i] + stop[i] - 1) / 2.0
+        centroids[label[i], 1] += length * row[i]
+    for c in range(count):
+        centroids[c] /= areas[c]
+    return areas, centroids
+
+
+def circle_shapes(radii: np.ndarray) -> np.ndarray:
+    """(M, 2, 2) px²: the second moments of uniform discs of ``radii`` (M,) px (r²/4 · I)."""
+    return (np.asarray(radii, dtype=np.float64) ** 2 / 4.0)[:, None, None] * np.eye(2)
+
+
+@numba.njit(cache=True, nogil=True)
+def ellipse_frames(shapes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """For uniform ellipses of second moments ``shapes`` (M, 2, 2) px², at least 1 px wide:
+    (M, 2, 2) the matrices that map each onto the unit disc ((2 · shape^½)⁻¹) and (M,) px
+    their semi-major axes (2 · √ of the larger eigenvalue), in closed form."""
+    m = shapes.shape[0]
+    unit, semi = np.zeros((m, 2, 2)), np.zeros(m)
+    for i in range(m):
+        a, b, d = shapes[i, 0, 0], 0.5 * (shapes[i, 0, 1] + shapes[i, 1, 0]), shapes[i, 1, 1]
+        angle = 0.5 * math.atan2(2.0 * b, a - d)  # of the major axis
+        co, si = math.cos(angle), math.sin(angle)
+        major = max(a * co * co + 2.0 * b * si * co + d * si * si, 0.25)
+        minor = max(a * si * si - 2.0 * b * si * co + d * co * co, 0.25)
+        r1, r2 = 0.5 / math.sqrt(major), 0.5 / math.sqrt(minor)
+        unit[i, 0, 0] = r1 * co * co + r2 * si * si
+        unit[i, 1, 1] = r1 * si * si + r2 * co * co
+        unit[i, 0, 1] = unit[i, 1, 0] = (r1 - r2) * si * co
+        semi[i] = 2.0 * math.sqrt(max(major, minor))
+    return unit, semi
+
+
+def refine_centres(
+    frame: np.ndarray, centres: np.ndarray, shapes: np.ndarray, *, weights: np.ndarray,
+    active: np.ndarray | None = None, iterations: int = 4, reach: float = 3.0,
+    caps: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Sub-pixel centres (M, 2) px of stickers near ``centres`` whose images are ellipses of
+    second moments ``shapes`` (M, 2, 2) px² (:func:`circle_shapes` for discs).
+
+    Each sticker's weight is the colour projection (``weights``, see :func:`colour_weights`)
+    minus its window border's median and 3 robust standard deviations of that border (skin
+    texture, noise), clipped at 0: linear in the sticker's coverage of each pixel. Its
+    centre is the weight's centroid over its ellipse grown by 1 px (``reach`` px on the
+    first iteration) about the current centre. Stickers are one colour, so where two
+    overlap each is seen whole and the union shows: a pixel that an ``active`` (M,)
+    neighbour's ellipse covers more than this one's counts by this one's share (its
+    predicted coverage over the neighbour's), so a pixel of both counts fully to each and
+    one of the neighbour's alone not at all; there its weight is capped at ``caps`` (M,)
+    (its own contrast when whole: the sticker in front may be lit brighter, and would pull
+    the centre towards itself). Iterated ``iterations`` times, all stickers at
+    once, in windows about the starting ``centres``; overlapping ones step
+    :data:`OVERLAP_STEP` times their centroid's move (they pull each other along).
+
+    Returns centres (M, 2) px, visible areas (M,) px² (weight sum over its peak), peaks (M,)
+    (the weight's top values: the sticker's contrast), the measured second moments
+    (M, 2, 2) px² of what was counted, and the area (M,) px² it shares with its neighbours'
+    ellipses (0: apart, the moments are its own).
+    """
+    c = np.asarray(centres, dtype=np.float64).copy()
+    shapes = np.asarray(shapes, dtype=np.float64)
+    m = len(c)
+    if m == 0:
+        return c, np.zeros(0), np.zeros(0), np.zeros((0, 2, 2)), np.zeros(0)
+    unit, semi_major = ellipse_frames(shapes)
+    active = np.ones(m, dtype=bool) if active is None else np.asarray(active, dtype=bool)
+    # one window per sticker about where it starts, holding every disc it is weighed over
+    half = int(math.ceil(semi_major.max() + reach + 1.5)) + 2
+    c, total, peak, moments, shared = _refine(
+        np.ascontiguousarray(frame), np.asarray(weights, dtype=np.float64), c, unit,
+        semi_major, active, half, iterations, float(reach), OVERLAP_STEP,
+        np.full(m, np.inf) if caps is None else np.asarray(caps, dtype=np.float64))
+    area = np.where(peak > 0, total / np.where(peak > 0, peak, 1.0), 0.0)
+    return c, area, peak, moments, shared
+
+
+@numba.njit(cache=True, nogil=True)
+def _outside(x, y, cx, cy, u00, u01, u10, u11):
+    """px: how far pixel (x, y) lies outside the ellipse of centre (cx, cy) that the matrix
+    U = [[u00, u01], [u10, u11]] maps onto the unit disc (negative inside): the first-order
+    distance (ρ − 1) / |∇ρ|, ρ = |U (p − c)|."""
+    dx, dy = x - cx, y - cy
+    z1 = u00 * dx + u01 * dy
+    z2 = u10 * dx + u11 * dy
+    rho = math.sqrt(z1 * z1 + z2 * z2) + 1e-6
+    g1 = u00 * z1 + u10 * z2  # Uᵀ z = ρ ∇ρ
+    g2 = u01 * z1 + u11 * z2
+    return (rho - 1.0) * rho / max(math.sqrt(g1 * g1 + g2 * g2), 1e-6)
+
+
+@numba.njit(cache=True, nogil=True)
+def _select(values, k):
+    """The k-th smallest of ``values`` (N,) (reordered in place): Hoare's selection."""
+    lo, hi = 0, len(values) - 1
+    while lo < hi:
+        pivot = values[(lo + hi) // 2]
+        i, j = lo, hi
+        while i <= j:
+            while values[i] < pivot:
+                i += 1
+            while values[j] > pivot:
+                j -= 1
+            if i <= j:
+                values[i], values[j] = values[j], values[i]
+                i += 1
+                j -= 1
+        if k <= j:
+            hi = j
+        elif k >= i:
+            lo = i
+        else:
+            break
+    return values[k]
+
+
+@numba.njit(cache=True, nogil=True)
+def _colour(frame, y, x, weights):
+    return frame[y, x, 0] * weights[0] + frame[y, x, 1] * weights[1] \
+        + frame[y, x, 2] * weights[2]
+
+
+@numba.njit(cache=True, nogil=True)
+def _thresholds(frame, starts, half, weights):
+    """(M,): the median plus 3 robust standard deviations of the colour projection on the
+    border of the (2 half + 1)² window about each of ``starts`` (M, 2) int px (clamped to
+    the image): skin, texture and noise."""
+    h, w = frame.shape[0], frame.shape[1]
+    out = np.zeros(len(starts))
+    border = np.zeros(8 * half)
+    for i in range(len(starts)):
+        sx, sy = starts[i, 0], starts[i, 1]
+        for n in range(8 * half):  # clockwise from the top-left corner
+            side, k = divmod(n, 2 * half)
+            a, b = (k - half, -half) if side == 0 else (half, k - half) if side == 1 else (
+                half - k, half) if side == 2 else (-half, half - k)
+            border[n] = _colour(frame, min(max(sy + b, 0), h - 1),
+                                min(max(sx + a, 0), w - 1), weights)
+        background = _select(border, 4 * half)
+        for n in range(8 * half):
+            border[n] = abs(border[n] - background)
+        out[i] = background + 3.0 * 1.4826 * _select(border, 4 * half)
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _refine(frame, weights, centres, unit, semi, active, half, iterations, reach,
+            overlap_step, caps):
+    """The iterations of :func:`refine_centres` (see there): ``unit`` (M, 2, 2) maps each
+    ellipse onto the unit disc, ``semi`` (M,) px are their semi-major axes, ``half`` px the
+    half-size of the windows about the rounded starting ``centres`` (M, 2) px. Returns the
+    centres, the weight sums, peaks, second moments and shared areas (as there)."""
+    h, w = frame.shape[0], frame.shape[1]
+    m = centres.shape[0]
+    c = centres.copy()
+    start = np.rint(centres).astype(np.int64)
+    thresh = _thresholds(frame, start, half, weights)
+    total, peak, shared = np.zeros(m), np.zeros(m), np.zeros(m)
+    moments = np.zeros((m, 2, 2))
+    top = np.zeros(3)  # the three largest weights, ascending
+    near = np.zeros(m, dtype=np.int64)
+    for it in range(iterations):
+        grow = reach if it == 0 else 1.0
+        last = it == iterations - 1
+        new = c.copy()
+        for i in range(m):
+            k = 0  # the active neighbours whose ellipses may reach this one's
+            for j in range(m):
+                if j != i and active[j] and math.hypot(c[i, 0] - c[j, 0], c[i, 1] - c[j, 1]) \
+                        < semi[i] + semi[j] + grow + 1.0:
+                    near[k] = j
+                    k += 1
+            s0 = sx = sy = sxx = syy = sxy = cut = 0.0
+            top[:] = 0.0
+            r = semi[i] + grow + 2.0
+            x0 = max(int(math.floor(c[i, 0] - r)), start[i, 0] - half, 0)
+            x1 = min(int(math.ceil(c[i, 0] + r)), start[i, 0] + half, w - 1)
+            y0 = max(int(math.floor(c[i, 1] - r)), start[i, 1] - half, 0)
+            y1 = min(int(math.ceil(c[i, 1] + r)), start[i, 1] + half, h - 1)
+            u = unit[i]
+            for y in range(y0, y1 + 1):
+                for x in range(x0, x1 + 1):
+                    dx, dy = x - c[i, 0], y - c[i, 1]
+                    if dx * dx + dy * dy > r * r:
+                        continue
+                    out = _outside(x, y, c[i, 0], c[i, 1], u[0, 0], u[0, 1], u[1, 0], u[1, 1])
+                    if out > grow:
+                        continue
+                    own = min(max(0.5 - out, 0.0), 1.0)  # its predicted coverage of the pixel
+                    others = 0.0  # the most any neighbour covers it
+                    for q in range(k):
+                        j = near[q]
+                        if (x - c[j, 0]) ** 2 + (y - c[j, 1]) ** 2 > (semi[j] + 2.0) ** 2:
+                            continue  # 1.5 px or more outside its ellipse: no coverage
+                        uj = unit[j]
+                        theirs = 0.5 - _outside(x, y, c[j, 0], c[j, 1], uj[0, 0], uj[0, 1],
+                                                uj[1, 0], uj[1, 1])
+                        others = max(others, min(theirs, 1.0))
+                    cut += min(own, others)
+                    value = _colour(frame, y, x, weights) - thresh[i]
+                    if others > 0.0:
+                        value = min(value, caps[i])
+                    if value <= 0.0:
+                        continue
+                    v = value * (own / max(others, 1e-6) if others > own else 1.0)
+                    s0 += v
+                    sx += v * dx
+                    sy += v * dy
+                    sxx += v * dx * dx
+                    syy += v * dy * dy
+                    sxy += v * dx * dy
+                    if v > top[0]:
+                        top[0] = v
+                        if top[0] > top[1]:
+                            top[0], top[1] = top[1], top[0]
+                            if top[1] > top[2]:
+                                top[1], top[2] = top[2], top[1]
+            if s0 > 0.0:
+                mx, my = sx / s0, sy / s0  # the centroid's offset from the current centre
+                step = overlap_step if k > 0 else 1.0
+                new[i, 0], new[i, 1] = c[i, 0] + step * mx, c[i, 1] + step * my
+            if last:
+                total[i], peak[i], shared[i] = s0, (top[0] + top[1] + top[2]) / 3.0, cut
+                if s0 > 0.0:  # about the centroid, less a pixel's own spread
+                    moments[i, 0, 0] = sxx / s0 - mx * mx - 1.0 / 12.0
+                    moments[i, 1, 1] = syy / s0 - my * my - 1.0 / 12.0
+                    moments[i, 0, 1] = moments[i, 1, 0] = sxy / s0 - mx * my
+                else:
+                    moments[i, 0, 0] = moments[i, 1, 1] = -1.0 / 12.0
+        c = new
+    return c, total, peak, moments, shared
+
+
+def fit_overlapping_pair(frame: np.ndarray, centres: np.ndarray, shapes: np.ndarray, *,
+                         weights: np.ndarray, iterations: int = 30):
+    """Centres (2, 2) px and shapes (2, 2, 2) px² of two overlapping stickers fitted to the
+    outline of their union, and the RMS residual of the fit (fraction of full coverage).
+
+    Where two stickers overlap their shapes cannot be measured apart, and without them the
+    shared refinement is off by px (the template's left corner pair: 2.3 px with round
+    shapes, 0.16 px with these). The colour weight over a box round both (background- and
+    noise-subtracted as in :func:`refine_centres`, over its 90th percentile: coverage) is
+    fitted by Levenberg–Marquardt with the larger of the two ellipses' soft coverages
+    (clip(½ − distance outside, 0, 1)), each ellipse 5 parameters (centre and the Cholesky
+    factor of its quadratic form), from ``centres`` (2, 2) and ``shapes`` (2, 2, 2). Pixels
+    more than 3 px outside both starting ellipses are left out (other stickers)."""
+    h, w = frame.shape[:2]
+    reach = ellipse_frames(np.asarray(shapes, dtype=np.float64))[1].max() + 4
+    x0, y0 = (np.floor(centres.min(axis=0) - reach)).astype(int).clip(0)
+    x1 = int(min(np.ceil(centres[:, 0].max() + reach) + 1, w))
+    y1 = int(min(np.ceil(centres[:, 1].max() + reach) + 1, h))
+    if x1 - x0 < 3 or y1 - y0 < 3:  # off the image
+        return centres, shapes, np.inf
+    value = frame[y0:y1, x0:x1].reshape(-1, 3).astype(np.float32) @ weights
+    value = value.reshape(y1 - y0, x1 - x0)
+    border = np.concatenate([value[0], value[-1], value[1:-1, 0], value[1:-1, -1]])
+    background = np.median(border)
+    spread = np.median(np.abs(border - background)) * 1.4826
+    ys, xs = np.mgrid[y0:y1, x0:x1]
+    px, py = xs.ravel().astype(np.float64), ys.ravel().astype(np.float64)
+    observed = np.maximum(value.ravel() - background - 3.0 * spread, 0.0).astype(np.float64)
+    theta = np.concatenate([_ellipse_parameters(c, s) for c, s in zip(centres, shapes,
+                                                                       strict=True)])
+    near = (_soft_coverage(px, py, theta[None, :5], 3.0)[0] > 0) | (
+        _soft_coverage(px, py, theta[None, 5:], 3.0)[0] > 0)
+    px, py, observed = px[near], py[near], observed[near]
+    if not (observed > 0).any():
+        return centres, shapes, np.inf
+    observed = np.clip(observed / np.percentile(observed[observed > 0], 90), 0.0, 1.0)
+
+    theta, error = _fit_union(px, py, observed, theta, iterations)
+    found = np.array([theta[:2], theta[5:7]])
+    fitted_shapes = np.array([_ellipse_shape(theta[:5]), _ellipse_shape(theta[5:])])
+    return found, fitted_shapes, math.sqrt(error / len(observed))
+
+
+@numba.njit(cache=True, nogil=True)
+def _union(px, py, theta):
+    """(N,): the larger of the two ellipses' (``theta`` (10,): two :func:`_ellipse_parameters`)
+    soft coverages of the pixels at ``px``, ``py`` (N,) px."""
+    out = np.zeros(len(px))
+    for n in range(len(px)):
+        a = _outside(px[n], py[n], theta[0], theta[1], theta[2], theta[3], 0.0, theta[4])
+        b = _outside(px[n], py[n], theta[5], theta[6], theta[7], theta[8], 0.0, theta[9])
+        out[n] = min(max(0.5 - min(a, b), 0.0), 1.0)
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _fit_union(px, py, observed, theta, iterations):
+    """Levenberg–Marquardt of :func:`_union` to ``observed`` (N,) coverage from ``theta``
+    (10,), forward-difference Jacobian, at most ``iterations`` steps (stops when a step
+    gains under 0.01 %): the fitted parameters and the squared error."""
+    steps = np.zeros(10)
+    for p in range(10):
+        steps[p] = 0.05 if p % 5 < 2 else abs(theta[p]) * 1e-3 + 1e-6
+    model = _union(px, py, theta)
+    error = ((model - observed) ** 2).sum()
+    damping = 1e-3
+    jacobian = np.zeros((10, len(px)))
+    for _ in range(iterations):
+        before = error
+        for p in range(10):
+            moved = theta.copy()
+            moved[p] += steps[p]
+            jacobian[p] = (_union(px, py, moved) - model) / steps[p]
+        normal = jacobian @ jacobian.T
+        gradient = jacobian @ (observed - model)
+        for _ in range(5):
+            damped = normal.copy()
+            for p in range(10):
+                damped[p, p] += damping * (normal[p, p] + 1e-9)
+            trial = theta + np.linalg.solve(damped, gradient)
+            if trial[2] > 0 and trial[4] > 0 and trial[7] > 0 and trial[9] > 0:
+                fitted = _union(px, py, trial)
+                trial_error = ((fitted - observed) ** 2).sum()
+                if trial_error < error:
+                    theta, model, error = trial, fitted, trial_error
+                    damping = max(damping / 3.0, 1e-6)
+                    break
+            damping *= 10.0
+        if error > (1.0 - 1e-4) * before:
+            break  # converged, or no step down
+    return theta, error
+
+
+def _ellipse_parameters(centre: np.ndarray, shape: np.ndarray) -> np.ndarray:
+    """(5,): centre x, y and the Cholesky factor (l11, l21, l22) of Q, the ellipse being
+    {p : (p − c)ᵀ Q (p − c) <= 1}, Q = (4 · shape)⁻¹."""
+    factor = np.linalg.cholesky(np.linalg.inv(4.0 * np.asarray(shape)))
+    return np.array([centre[0], centre[1], factor[0, 0], factor[1, 0], factor[1, 1]])
+
+
+def _ellipse_shape(parameters: np.ndarray) -> np.ndarray:
+    """(2, 2) px²: the second moments of the ellipse of :func:`_ellipse_parameters`."""
+    factor = np.array([[parameters[2], 0.0], [parameters[3], parameters[4]]])
+    return np.linalg.inv(factor @ factor.T) / 4.0
+
+
+@numba.njit(cache=True, nogil=True)
+def _soft_coverage(px: np.ndarray, py: np.ndarray, parameters: np.ndarray,
+                   grow: float = 0.0) -> np.ndarray:
+    """(P, N): how much of each pixel (centres ``px``, ``py`` (N,) px) each ellipse
+    (``parameters`` (P, 5), see :func:`_ellipse_parameters`) grown by ``grow`` px covers:
+    clip(½ + grow − its first-order distance outside, 0, 1)."""
+    out = np.zeros((parameters.shape[0], len(px)))
+    for p in range(parameters.shape[0]):
+        cx, cy, l11, l21, l22 = parameters[p]
+        for n in range(len(px)):  # z = Lᵀ (x − c): the unit disc's frame
+            out[p, n] = min(max(0.5 + grow - _outside(px[n], py[n], cx, cy, l11, l21, 0.0,
+                                                       l22), 0.0), 1.0)
+    return out
