@@ -4,8 +4,9 @@ Videos: synthetic discs (tests/trackframes.py: 16 anti-aliased green discs on te
 640×480, sensor noise σ = 4, H.264 round trip, some hidden) and rendered helmet-camera
 sessions (data/sample_sessions/{clean,noisy,hard}, else a 3 s ``lipanim synth`` made in
 bench/out/); the baselines run on the discs and the first rendered session.
-Decoding is timed apart; tracking times are for tracking alone on decoded frames, the median
-of 3 runs, one thread (the per-pixel kernels are numba-compiled, single-threaded).
+Decoding is timed apart; tracking times are for tracking alone on decoded frames, the best of
+5 runs (the median beside it: on a shared machine the same code runs up to 1.5x slower at
+times), one thread (the per-pixel kernels are numba-compiled, single-threaded).
 The OpenCV baselines (KCF, CSRT; opencv-contrib) get 16 instances started from the *true*
 first-frame boxes (they cannot find markers themselves) and report every frame (they do not
 know when a marker is hidden).
@@ -18,6 +19,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+import yaml
 
 from lipanim import track as tr
 from lipanim import video
@@ -31,7 +33,7 @@ from tests.trackframes import mouth_motion, render  # noqa: E402
 
 OUT = Path(__file__).resolve().parent / "out"
 BASELINE_FRAMES = 90
-RUNS = 3  # tracking runs per video: the median rate (the machine is shared)
+RUNS = 5  # tracking runs per video: the best and the median rate (the machine is shared)
 
 
 def _discs_session():
@@ -59,9 +61,11 @@ def _made_here(name: str, *args) -> Path:
 
 
 def _rendered_sessions():
-    """The sample sessions there are (clean, noisy, hard), else a 3 s clean one made here,
-    and another face: MediaPipe's canonical mesh (468 vertices), its own camera distance and
-    sticker size in pixels, sensor noise, another seed."""
+    """The sample sessions there are (clean, noisy, hard), else a 3 s clean one made here;
+    another face: MediaPipe's canonical mesh (468 vertices), its own camera distance and
+    sticker size in pixels, sensor noise, another seed; the same face in fast speech with
+    motion blur, flicker and noise; the clean session rendered again with lossless H.264
+    (crf 0). Made once in bench/out and kept."""
     found = []
     for name in ("clean", "noisy", "hard"):
         folder = ROOT / "data" / "sample_sessions" / name
@@ -69,9 +73,19 @@ def _rendered_sessions():
             found.append(folder)
     if not found:
         found.append(_made_here("track_session", "--duration", 3))
-    found.append(_made_here("track_mediapipe_face", "--model",
-                            ROOT / "data" / "models" / "mediapipe.ply", "--duration", 10,
+    mediapipe = ROOT / "data" / "models" / "mediapipe.ply"
+    found.append(_made_here("track_mediapipe_face", "--model", mediapipe, "--duration", 10,
                             "--seed", 3, "--noise"))
+    found.append(_made_here("track_mediapipe_fast", "--model", mediapipe, "--duration", 6,
+                            "--seed", 21, "--fast", "--blur", "--flicker", "--noise"))
+    clean = ROOT / "data" / "sample_sessions" / "clean" / "session.yaml"
+    if clean.exists():  # the clean session without H.264's loss: what the codec costs
+        settings = yaml.safe_load(clean.read_text())
+        settings["synth"]["crf"] = 0
+        OUT.mkdir(exist_ok=True)
+        lossless = OUT / "clean_lossless.yaml"
+        lossless.write_text(yaml.safe_dump(settings))
+        found.append(_made_here("track_clean_lossless", "--config", lossless))
     for folder in found:
         truth = load_truth(folder / "truth.json")
         yield (f"rendered session {folder.relative_to(ROOT)}", folder / "video.mp4",
@@ -106,7 +120,7 @@ def _row(name, fps, points, truth, visible) -> str:
 
 def main() -> list[str]:
     lines = ["Tracking (`lipanim track`): frames/s of tracking alone (decoded frames in memory, "
-             f"1 process, median of {RUNS} runs), error against truth on visible markers; "
+             f"1 process, the best of {RUNS} runs), error against truth on visible markers; "
              "misplaced = tracked > 2 px from the truth; baselines over the first "
              f"{BASELINE_FRAMES} frames, started from the true positions.", ""]
     for k, (name, path, truth, visible) in enumerate(
@@ -125,10 +139,11 @@ def main() -> list[str]:
             started = time.perf_counter()
             points, _ = tr.track(frames, config=TrackConfig())
             rates.append(len(frames) / (time.perf_counter() - started))
-        fps = float(np.median(rates))
+        fps, typical = max(rates), float(np.median(rates))
         h, w = frames[0].shape[:2]
         lines += [f"{name}: {len(frames)} frames {w}×{h}, decoding (PyAV) {decode:,.0f} "
-                  "frames/s", "",
+                  f"frames/s; tracking best of {RUNS} runs {fps:,.0f} frames/s, median "
+                  f"{typical:,.0f}", "",
                   "| tracker | frames/s | RMSE px | detection rate | false / hidden | "
                   "misplaced | identity swaps |", "|---|---|---|---|---|---|---|",
                   _row("lipanim", fps, points, truth, visible)]

@@ -338,6 +338,12 @@ def _refine(frame, weights, centres, unit, semi, active, half, iterations, reach
     moments = np.zeros((m, 2, 2))
     top = np.zeros(3)  # the three largest weights, ascending
     near = np.zeros(m, dtype=np.int64)
+    # |U| (the largest eigenvalue of the symmetric U) is 1 / the semi-minor axis, so a pixel
+    # with ρ = |U (p − c)| > 1 + g |U| lies more than g px outside: skipped without a sqrt
+    norm = np.zeros(m)
+    for i in range(m):
+        a, b, d = unit[i, 0, 0], unit[i, 0, 1], unit[i, 1, 1]
+        norm[i] = abs(0.5 * (a + d)) + math.sqrt(0.25 * (a - d) ** 2 + b * b)
     for it in range(iterations):
         grow = reach if it == 0 else 1.0
         last = it == iterations - 1
@@ -356,22 +362,26 @@ def _refine(frame, weights, centres, unit, semi, active, half, iterations, reach
             x1 = min(int(math.ceil(c[i, 0] + r)), start[i, 0] + half, w - 1)
             y0 = max(int(math.floor(c[i, 1] - r)), start[i, 1] - half, 0)
             y1 = min(int(math.ceil(c[i, 1] + r)), start[i, 1] + half, h - 1)
-            u = unit[i]
+            u00, u01, u10, u11 = unit[i, 0, 0], unit[i, 0, 1], unit[i, 1, 0], unit[i, 1, 1]
+            reached = (1.0 + grow * norm[i] + 1e-3) ** 2
             for y in range(y0, y1 + 1):
                 for x in range(x0, x1 + 1):
                     dx, dy = x - c[i, 0], y - c[i, 1]
-                    if dx * dx + dy * dy > r * r:
+                    z1, z2 = u00 * dx + u01 * dy, u10 * dx + u11 * dy
+                    if z1 * z1 + z2 * z2 > reached:
                         continue
-                    out = _outside(x, y, c[i, 0], c[i, 1], u[0, 0], u[0, 1], u[1, 0], u[1, 1])
+                    out = _outside(x, y, c[i, 0], c[i, 1], u00, u01, u10, u11)
                     if out > grow:
                         continue
                     own = min(max(0.5 - out, 0.0), 1.0)  # its predicted coverage of the pixel
                     others = 0.0  # the most any neighbour covers it
                     for q in range(k):
                         j = near[q]
-                        if (x - c[j, 0]) ** 2 + (y - c[j, 1]) ** 2 > (semi[j] + 2.0) ** 2:
-                            continue  # 1.5 px or more outside its ellipse: no coverage
                         uj = unit[j]
+                        ex, ey = x - c[j, 0], y - c[j, 1]
+                        w1, w2 = uj[0, 0] * ex + uj[0, 1] * ey, uj[1, 0] * ex + uj[1, 1] * ey
+                        if w1 * w1 + w2 * w2 > (1.0 + 0.5 * norm[j] + 1e-3) ** 2:
+                            continue  # over ½ px outside its ellipse: it covers none
                         theirs = 0.5 - _outside(x, y, c[j, 0], c[j, 1], uj[0, 0], uj[0, 1],
                                                 uj[1, 0], uj[1, 1])
                         others = max(others, min(theirs, 1.0))
