@@ -53,7 +53,7 @@ def test_goal_rmse_noisy():
     assert _result("noisy")["rmse_px_all"] <= 0.5
 
 
-@pytest.mark.xfail(reason="goal not reached: 0.30 px (the left corner pair, H.264 noise)",
+@pytest.mark.xfail(reason="goal not reached: 0.28 px (H.264 at crf 23 and the left corner pair)",
                    strict=False)
 def test_goal_rmse_clean():
     assert _result("clean")["rmse_px_all"] <= 0.15
