@@ -19,7 +19,9 @@ Per frame:
    meet (:func:`_lips_apart`); then **align** all the
    predictions to the blobs by iterated closest points (optimal assignment with
    ``linear_sum_assignment`` within a gate, then a robust affine fit), which absorbs the
-   accelerations constant velocity misses (the jaw snapping open).
+   accelerations constant velocity misses (the jaw snapping open), then, where it matches
+   the blobs better, the shape model fitted to them (the jaw and the inner lips moving
+   apart from the rest, which one affine map cannot follow).
 4. **Refine** every marker at full resolution (:func:`refine_centres`: centroid of the
    background-subtracted colour weight, linear in the sticker's pixel coverage, over its
    image ellipse — a sticker seen at a slant is one, of the second moments measured
@@ -407,7 +409,8 @@ class _Tracker:
         return est, area, peak, ok
 
     def _align(self, pred: np.ndarray, seen: np.ndarray, blobs: Blobs) -> np.ndarray:
-        """Predictions moved by the affine map that best takes them onto this frame's blobs.
+        """Predictions moved by the affine map that best takes them onto this frame's blobs,
+        then, where it fits those better, the mouth's shape model (:meth:`_shape_to_blobs`).
 
         Iterated closest points: optimal assignment (squared distance, gated) of predicted
         markers to blob centres, then a robust (Cauchy-weighted) least-squares affine fit of
@@ -416,17 +419,12 @@ class _Tracker:
         if len(blobs.centres) < 4:
             return pred
         current = pred
-        loose = 2.0 * self.spacing + self.gate
+        scale = max(0.25 * self.spacing, 1.0)
         for _ in range(3):
-            d = np.linalg.norm(current[:, None] - blobs.centres[None], axis=-1)
-            cost = np.where(d <= loose, d * d, _FAR)
-            rows, cols = linear_sum_assignment(cost)
-            good = cost[rows, cols] < _FAR
-            rows, cols = rows[good], cols[good]
+            rows, cols, residual = _matches(current, blobs.centres,
+                                            2.0 * self.spacing + self.gate)
             if len(rows) < 4:
                 return current
-            residual = np.linalg.norm(blobs.centres[cols] - current[rows], axis=1)
-            scale = max(0.25 * self.spacing, 1.0)
             w = 1.0 / (1.0 + (residual / scale) ** 2) * np.where(seen[rows], 1.0, 0.3)
             src = np.hstack([pred[rows], np.ones((len(rows), 1))]) * np.sqrt(w)[:, None]
             x, _, rank, _ = np.linalg.lstsq(src, blobs.centres[cols] * np.sqrt(w)[:, None],
@@ -434,7 +432,36 @@ class _Tracker:
             if rank < 3:
                 return current
             current = np.hstack([pred, np.ones((N_MARKERS, 1))]) @ x
-        return current
+        return self._shape_to_blobs(current, blobs)
+
+    def _shape_to_blobs(self, current: np.ndarray, blobs: Blobs) -> np.ndarray:
+        """``current`` (16, 2) px replaced by the mouth's shape model (mean + modes, shifted:
+        :meth:`_shape_model`) fitted to the blobs the markers match (optimal assignment within
+        half the marker spacing, robust ridge fit, twice) when that fits the matched blobs
+        better (median distance): the jaw and the inner lips move apart from the rest, which
+        the model learned from the full views holds and one affine map does not."""
+        model = self._shape_model()
+        if model is None:
+            return current
+        mean, basis = model
+        k = basis.shape[1]
+        radius, scale = 0.5 * self.spacing, max(0.25 * self.spacing, 1.0)
+        rows, cols, residual = _matches(current, blobs.centres, radius)
+        if len(rows) < 8:
+            return current
+        before, fitted = float(_median(residual)), current
+        ridge = np.diag(np.r_[np.ones(k), np.zeros(2)])
+        for _ in range(2):
+            w = np.repeat(1.0 / (1.0 + (residual / scale) ** 2), 2)
+            obs = np.stack([2 * rows, 2 * rows + 1], axis=1).ravel()
+            a = np.hstack([basis[obs], np.tile(np.eye(2), (len(rows), 1))])
+            b = blobs.centres[cols].ravel() - mean[obs]
+            x = np.linalg.solve(a.T @ (a * w[:, None]) + ridge, a.T @ (b * w))
+            fitted = (mean + basis @ x[:k]).reshape(N_MARKERS, 2) + x[k:]
+            rows, cols, residual = _matches(fitted, blobs.centres, radius)
+            if len(rows) < 8:
+                return current
+        return fitted if _median(residual) < before else current
 
 
 # Pairs (a, b) of marker indices where a must lie above b (smaller y) and (c, d) where c must
@@ -486,6 +513,16 @@ for _lip in (_UPPER, _LOWER):
     _SAME_PART[np.ix_(_lip, _lip)] = True
 for _corners, _near in (([0, 8], [0, 8, 1, 7, 9, 15]), ([4, 12], [4, 12, 3, 5, 11, 13])):
     _SAME_PART[np.ix_(_corners, _near)] = True
+
+
+def _matches(points: np.ndarray, centres: np.ndarray, radius: float):
+    """Optimal assignment of ``points`` (P, 2) to blob ``centres`` (N, 2) px by squared
+    distance, pairs farther than ``radius`` px left out: (rows, cols, distances px)."""
+    d = np.hypot(points[:, None, 0] - centres[None, :, 0], points[:, None, 1] - centres[None, :, 1])
+    cost = np.where(d <= radius, d * d, _FAR)
+    rows, cols = linear_sum_assignment(cost)
+    good = cost[rows, cols] < _FAR
+    return rows[good], cols[good], d[rows[good], cols[good]]
 
 
 def _median(values: np.ndarray, axis: int = 0):

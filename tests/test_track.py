@@ -94,6 +94,32 @@ def test_a_found_sticker_over_a_lost_ones_place_is_not_trusted():
     assert not tr._Tracker._over_a_lost_one(tracker, est, pred, ok).any()
 
 
+def test_the_shape_model_follows_a_jaw_that_one_affine_map_cannot():
+    """The mouth's shape model, learned from full views in which the jaw opens (lower outer
+    lip down by s, lower inner lip by 1.6 s: no affine map of the mouth does that), is fitted
+    to the blobs: the aligned prediction lands on them where the affine one misses by px."""
+    rest = mouth_motion(1, seed=2)[0]
+    lower, inner_lower = [5, 6, 7, 13, 14, 15], [13, 14, 15]
+    jaw = np.zeros((16, 2))
+    jaw[lower, 1] = 1.0
+    jaw[inner_lower, 1] = 1.6
+    rng = np.random.default_rng(0)
+    cfg = TrackConfig()
+    areas = np.full(16, np.pi * 36.0)
+    tracker = tr._Tracker((480, 640), rest, areas, np.full(16, 100.0),
+                          st.circle_shapes(np.full(16, 6.0)), cfg)
+    for s in rng.uniform(0.0, 20.0, 60):  # full views seen so far
+        tracker.history.append((rest + s * jaw + rng.normal(0, 0.1, (16, 2))).ravel())
+    now = rest + 15.0 * jaw  # this frame's stickers
+    blobs = st.Blobs(now, areas)
+    everyone = np.ones(16, dtype=bool)
+    modelled = tracker._align(rest, everyone, blobs)
+    assert np.abs(modelled - now).max() < 0.5
+    tracker._model = None
+    tracker.history.clear()  # no model yet: the affine map alone
+    assert np.abs(tracker._align(rest, everyone, blobs) - now).max() > 2.0
+
+
 def test_labels_follow_the_spec_order_whatever_the_detection_order(scene):
     truth, _ = scene
     rng = np.random.default_rng(0)
