@@ -53,7 +53,7 @@ def test_goal_rmse_noisy():
     assert _result("noisy")["rmse_px_all"] <= 0.5
 
 
-@pytest.mark.xfail(reason="goal not reached: 0.28 px (H.264 at crf 23 and the left corner pair)",
+@pytest.mark.xfail(reason="goal not reached: 0.27 px (H.264 at crf 23 and the left corner pair)",
                    strict=False)
 def test_goal_rmse_clean():
     assert _result("clean")["rmse_px_all"] <= 0.15
@@ -66,7 +66,7 @@ def test_goal_no_swaps(name):
 
 @pytest.mark.parametrize("name", [
     "clean", "noisy",
-    pytest.param("hard", marks=pytest.mark.xfail(reason="goal not reached: 5 of 822 hidden "
+    pytest.param("hard", marks=pytest.mark.xfail(reason="goal not reached: 7 of 822 hidden "
                                                  "markers reported", strict=False)),
 ])
 def test_goal_occluded_markers_reported_lost(name):
