@@ -157,7 +157,6 @@ class _Tracker:
 
     def __init__(self, frame_shape, centres, areas, peaks, shapes, cfg: TrackConfig):
         self.cfg = cfg
-        self.first_areas, self.first_peaks, self.first_shapes = areas, peaks, shapes
         self.shapes = shapes.copy()  # (16, 2, 2) px²: each sticker's image ellipse
         self.shape_age = np.full(N_MARKERS, REFIT_FRAMES)  # frames since it was measured
         self.h, self.w = frame_shape[:2]
@@ -674,7 +673,8 @@ def track(
     centres, areas, peaks, _, _ = refine_centres(first, centres, shapes, weights=weights,
                                                  reach=1.5)
 
-    forward = _Tracker(first.shape, centres, areas, peaks, shapes, cfg)
+    initial = (centres, areas, peaks, shapes)
+    forward = _Tracker(first.shape, *initial, cfg)
     after, before = [], None
     for frame in itertools.chain(buffered[start + 1:], counted):
         if frame.shape != first.shape:
@@ -682,9 +682,9 @@ def track(
                                 f"{first.shape}")
         after.append(forward.step(frame))
         if before is None and len(after) >= BACKWARD_AFTER:
-            before, buffered = _backward(buffered[:start], forward, cfg), None
+            before, buffered = _backward(buffered[:start], initial, forward.history, cfg), None
     if before is None:
-        before = _backward(buffered[:start], forward, cfg)
+        before = _backward(buffered[:start], initial, forward.history, cfg)
     points = [p for p, _ in before] + [centres] + [p for p, _ in after]
     confidence = [c for _, c in before] + [np.ones(N_MARKERS)] + [c for _, c in after]
     points, confidence = np.stack(points), np.stack(confidence)
@@ -693,16 +693,14 @@ def track(
     return points, confidence
 
 
-def _backward(frames: list, forward: "_Tracker", cfg: TrackConfig) -> list:
+def _backward(frames: list, start: tuple, history: deque, cfg: TrackConfig) -> list:
     """(points, confidence) of the ``frames`` before the first good one, tracked backwards
-    from it by a tracker that starts where ``forward`` started, with the mouth shapes that
-    one has seen since (a shape model for the markers it loses)."""
+    from it (``start``: its centres, areas, peaks and shapes) with the mouth shapes seen
+    since (``history``: the shape model for the markers it loses)."""
     if not frames:
         return []
-    start = forward.history[0].reshape(N_MARKERS, 2)
-    backward = _Tracker(frames[0].shape, start, forward.first_areas, forward.first_peaks,
-                        forward.first_shapes, cfg)
-    backward.history = deque(forward.history, maxlen=forward.history.maxlen)
+    backward = _Tracker(frames[0].shape, *start, cfg)
+    backward.history = deque(history, maxlen=history.maxlen)
     return [backward.step(f) for f in reversed(frames)][::-1]
 
 
