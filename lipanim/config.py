@@ -37,7 +37,7 @@ class TrackConfig:
         150, "frames searched from the start for one showing all 16 markers (to label them)",
         above=0)
     gate: float = _setting(
-        0.25, "largest distance of a refined marker from its (aligned) prediction, as a "
+        0.35, "largest distance of a refined marker from its (aligned) prediction, as a "
         "fraction of the median nearest-marker distance at labelling", above=0)
     reacquire_gate: float = _setting(
         0.4, "the same for a lost marker coming back (predicted from the others)", above=0)

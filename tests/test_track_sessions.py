@@ -66,7 +66,7 @@ def test_goal_no_swaps(name):
 
 @pytest.mark.parametrize("name", [
     "clean", "noisy",
-    pytest.param("hard", marks=pytest.mark.xfail(reason="goal not reached: 7 of 822 hidden "
+    pytest.param("hard", marks=pytest.mark.xfail(reason="goal not reached: 10 of 822 hidden "
                                                  "markers reported", strict=False)),
 ])
 def test_goal_occluded_markers_reported_lost(name):
