@@ -68,7 +68,9 @@ def colour_mask(image: np.ndarray, cfg: TrackConfig, *, roi=None, stride: int = 
     uint8 RGB image (in ``roi`` (x0, y0, x1, y1) px if given): OpenCV's 8-bit HSV (hue
     0 … 179) within the colour's hue ranges, saturation and value at least
     ``min_saturation`` and ``min_value`` (× 255)."""
-    x0, y0, x1, y1 = (0, 0, image.shape[1], image.shape[0]) if roi is None else roi
+    h, w = image.shape[:2]
+    x0, y0, x1, y1 = (0, 0, w, h) if roi is None else roi
+    x0, y0, x1, y1 = max(x0, 0), max(y0, 0), max(min(x1, w), x0), max(min(y1, h), y0)
     hues = np.zeros(180, dtype=np.bool_)
     for lo, hi in _hue_ranges(cfg):
         hues[lo:hi + 1] = True
@@ -309,12 +311,16 @@ def _thresholds(frame, starts, half, weights):
     border = np.zeros(8 * half)
     for i in range(len(starts)):
         sx, sy = starts[i, 0], starts[i, 1]
-        for n in range(8 * half):  # clockwise from the top-left corner
-            side, k = divmod(n, 2 * half)
-            a, b = (k - half, -half) if side == 0 else (half, k - half) if side == 1 else (
-                half - k, half) if side == 2 else (-half, half - k)
-            border[n] = _colour(frame, min(max(sy + b, 0), h - 1),
-                                min(max(sx + a, 0), w - 1), weights)
+        for k in range(2 * half):  # clockwise from the top-left corner: top, right, bottom, left
+            top, bottom = min(max(sy - half, 0), h - 1), min(max(sy + half, 0), h - 1)
+            left, right = min(max(sx - half, 0), w - 1), min(max(sx + half, 0), w - 1)
+            border[k] = _colour(frame, top, min(max(sx - half + k, 0), w - 1), weights)
+            border[k + 2 * half] = _colour(frame, min(max(sy - half + k, 0), h - 1), right,
+                                           weights)
+            border[k + 4 * half] = _colour(frame, bottom, min(max(sx + half - k, 0), w - 1),
+                                           weights)
+            border[k + 6 * half] = _colour(frame, min(max(sy + half - k, 0), h - 1), left,
+                                           weights)
         background = _select(border, 4 * half)
         for n in range(8 * half):
             border[n] = abs(border[n] - background)

@@ -140,3 +140,17 @@ def test_blob_statistics_are_opencvs_connected_components():
         np.testing.assert_allclose(centres[ours], centroids[1:][theirs], atol=1e-9)
     areas, centres = st.blob_stats(np.zeros((5, 7), dtype=np.uint8))
     assert areas.shape == (0,) and centres.shape == (0, 2)
+
+
+def test_compiled_kernels_stay_inside_the_image():
+    """numba does not check bounds: boxes and windows reaching past the image are clipped
+    (a box off the image is empty, a sticker predicted off it is not moved)."""
+    image = np.zeros((10, 12, 3), dtype=np.uint8)
+    image[..., 1] = 200
+    cfg = TrackConfig()
+    assert st.colour_mask(image, cfg, roi=(-5, -5, 50, 50)).shape == (10, 12)
+    assert st.colour_mask(image, cfg, roi=(20, 20, 30, 30)).shape == (0, 0)
+    far = np.array([[500.0, -300.0], [-40.0, 900.0]])
+    found, area, *_ = st.refine_centres(image, far, st.circle_shapes(np.full(2, 4.0)),
+                                        weights=st.colour_weights("green"))
+    assert np.array_equal(found, far) and (area == 0).all()
