@@ -471,6 +471,9 @@ _LEFT = [(0, 8), (12, 4)] + [(a + k, b + k) for k in (0, 8) for a, b in (
     (0, 1), (1, 2), (2, 3), (3, 4), (0, 7), (7, 6), (6, 5), (5, 4))]
 
 
+_ABOVE_PAIRS, _LEFT_PAIRS = np.array(_ABOVE).T, np.array(_LEFT).T  # (2, P): first, second
+
+
 def _plausible(points: np.ndarray, found: np.ndarray, guess: np.ndarray,
                radius: float) -> np.ndarray:
     """(16,) bool: which of the ``found`` markers at ``points`` (16, 2) px to keep.
@@ -482,14 +485,12 @@ def _plausible(points: np.ndarray, found: np.ndarray, guess: np.ndarray,
     which cannot be told)."""
     ok = found.copy()
     where = np.where(found[:, None], points, guess)
-    for a, b in _ABOVE:
-        if (found[a] or found[b]) and where[a, 1] >= where[b, 1]:
-            ok[[a, b]] = False
-    for c, d in _LEFT:
-        if (found[c] or found[d]) and where[c, 0] >= where[d, 0]:
-            ok[[c, d]] = False
+    for pairs, axis in ((_ABOVE_PAIRS, 1), (_LEFT_PAIRS, 0)):
+        first, second = pairs
+        wrong = (found[first] | found[second]) & (where[first, axis] >= where[second, axis])
+        ok[first[wrong]] = ok[second[wrong]] = False
     shown = np.where(found[:, None], points, np.nan)
-    d = np.linalg.norm(shown[:, None] - shown[None], axis=-1)
+    d = np.hypot(shown[:, None, 0] - shown[None, :, 0], shown[:, None, 1] - shown[None, :, 1])
     np.fill_diagonal(d, np.inf)
     ok &= ~(d < 1.3 * radius).any(axis=1)
     return ok
