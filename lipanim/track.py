@@ -42,7 +42,8 @@ Per frame:
 6. **Shapes**: a sticker seen whole and apart updates its ellipse; every
    :data:`REFIT_FRAMES` frames, an overlapping pair's two are fitted to their union.
 
-The first frame with 16 apart (within ``start_frames``) is labelled; frames before it are
+The first frame with 16 apart (within ``start_frames``; else the first with one pair merged
+into a double blob, split by :func:`fit_overlapping_pair`) is labelled; frames before it are
 tracked backwards from it, once :data:`BACKWARD_AFTER` frames after it have shown the mouth's
 shapes (the model that predicts lost markers).
 """
@@ -601,6 +602,44 @@ def clean_blobs(blobs: Blobs) -> Blobs | None:
     return Blobs(centres=blobs.centres[keep], areas=blobs.areas[keep])
 
 
+def _labels_plausibly(blobs: Blobs) -> bool:
+    """Whether 16 blobs labelled by :func:`label_markers` read as two lip contours."""
+    labelled = blobs.centres[label_markers(blobs.centres)]
+    radius = float(np.sqrt(_median(blobs.areas) / np.pi))
+    return bool(_plausible(labelled, np.ones(N_MARKERS, dtype=bool), labelled, radius).all())
+
+
+def _split_merged_pair(frame: np.ndarray, blobs: Blobs, cfg: TrackConfig) -> Blobs | None:
+    """16 blobs from 15 of which one is two stickers merged (1.5 … 2.6 times the median
+    area; slivers under 15 % of it ignored), or None: the merged one split along its longer
+    axis (two equal discs whose centres lie s apart spread s²/4 more along it) and fitted to
+    its outline (:func:`fit_overlapping_pair`). Stickers placed close at a corner may touch in
+    every frame of the start."""
+    keep = blobs.areas >= 0.15 * _median(blobs.areas) if len(blobs.areas) else np.zeros(0, bool)
+    if keep.sum() != N_MARKERS - 1:
+        return None
+    centres, areas = blobs.centres[keep], blobs.areas[keep]
+    ratio = areas / _median(areas)
+    double = np.flatnonzero((ratio >= 1.5) & (ratio <= 2.6))
+    if len(double) != 1 or (ratio > 2.6).any():
+        return None
+    j = double[0]
+    weights = colour_weights(cfg.marker_colour)
+    whole = circle_shapes(np.array([np.sqrt(areas[j] / np.pi)]))
+    _, _, _, moments, _ = refine_centres(frame, centres[j:j + 1], whole, weights=weights,
+                                         reach=1.5)
+    value, vector = np.linalg.eigh(moments[0])
+    radius = np.sqrt(areas[j] / 2.0 / np.pi)
+    apart = 2.0 * np.sqrt(max(value[1] - radius ** 2 / 4.0, 0.0))
+    start = centres[j] + np.outer([-0.5, 0.5], apart * vector[:, 1])
+    pair, _, residual = fit_overlapping_pair(frame, start, circle_shapes(np.full(2, radius)),
+                                             weights=weights)
+    if not residual < 0.3 or np.linalg.norm(pair[1] - pair[0]) < 0.5 * radius:
+        return None
+    return Blobs(centres=np.vstack([np.delete(centres, j, axis=0), pair]),
+                 areas=np.r_[np.delete(areas, j), areas[j] / 2.0, areas[j] / 2.0])
+
+
 def _first_good(frames, cfg: TrackConfig):
     """Scan up to cfg.start_frames frames for one with exactly 16 blobs, none of them
     twice the usual size (two stickers touching) — slivers under 15 % of it ignored.
@@ -608,7 +647,7 @@ def _first_good(frames, cfg: TrackConfig):
     Returns (buffered frames, index of the good frame, its blobs); raises TrackingError
     (with a hint) when there is none.
     """
-    buffered, counts = [], []
+    buffered, counts, merged = [], [], None
     for frame in frames:
         if frame.ndim != 3 or frame.shape[2] != 3 or frame.dtype != np.uint8:
             raise TrackingError(f"frames must be (H, W, 3) uint8 RGB, got {frame.shape} "
@@ -616,12 +655,12 @@ def _first_good(frames, cfg: TrackConfig):
         buffered.append(frame)
         blobs = detect_blobs(frame, cfg)
         clean = clean_blobs(blobs)
-        if clean is not None:
-            order = label_markers(clean.centres)
-            labelled = clean.centres[order]
-            radius = float(np.sqrt(_median(clean.areas) / np.pi))
-            if _plausible(labelled, np.ones(N_MARKERS, dtype=bool), labelled, radius).all():
-                return buffered, len(buffered) - 1, clean
+        if clean is not None and _labels_plausibly(clean):
+            return buffered, len(buffered) - 1, clean
+        if clean is None and merged is None:
+            split = _split_merged_pair(frame, blobs, cfg)
+            if split is not None and _labels_plausibly(split):
+                merged = (len(buffered) - 1, split)
         if len(blobs.areas):
             counts.append(int((blobs.areas >= 0.15 * _median(blobs.areas)).sum()))
         else:
@@ -630,6 +669,8 @@ def _first_good(frames, cfg: TrackConfig):
             break
     if not buffered:
         raise TrackingError("the video has no frames")
+    if merged is not None:  # no frame shows all 16 apart: two touch in every one
+        return buffered, merged[0], merged[1]
     colour, most, least = cfg.marker_colour, max(counts), min(counts)
     where = f"in the first {len(buffered)} frame{'s' * (len(buffered) > 1)}"
     if most == 0:

@@ -171,6 +171,18 @@ def test_frames_before_the_first_full_view_are_tracked_backwards(scene, count):
     assert _errors(points, truth[:count], visible).max() < 0.1
 
 
+def test_a_corner_pair_touching_in_every_frame_is_split_to_label_them():
+    """Stickers placed close at a mouth corner may never show apart: 15 blobs, one of them
+    two stickers. Labelling then splits that one along its longer axis, fits both to its
+    outline and tracks all 16 (this raised "found at most 15 green blobs" before)."""
+    truth = mouth_motion(40, seed=1)
+    truth[:, 8] = truth[:, 0] + [9.0, 1.0]  # inner_0 always over outer_0 (6 px discs)
+    points, _ = tr.track(render(truth, noise=3.0), config=TrackConfig())
+    result = evaluate(points, truth, np.ones(truth.shape[:2], dtype=bool))
+    assert result["identity_swaps"] == 0 and result["detection_rate"] == 1.0
+    assert result["rmse_px_all"] < 0.05
+
+
 def test_smoothing_has_no_lag_and_keeps_gaps():
     t = np.arange(40.0)
     points = np.zeros((40, 16, 2))
