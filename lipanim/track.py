@@ -613,8 +613,9 @@ def _split_merged_pair(frame: np.ndarray, blobs: Blobs, cfg: TrackConfig) -> Blo
     """16 blobs from 15 of which one is two stickers merged (1.5 … 2.6 times the median
     area; slivers under 15 % of it ignored), or None: the merged one split along its longer
     axis (two equal discs whose centres lie s apart spread s²/4 more along it) and fitted to
-    its outline (:func:`fit_overlapping_pair`). Stickers placed close at a corner may touch in
-    every frame of the start."""
+    its outline (:func:`fit_overlapping_pair`), if it is elongated like two discs at least a
+    radius apart and the two are labelled as a pair that touches (:data:`_PAIRS`). Stickers
+    placed close at a corner may touch in every frame of the start."""
     keep = blobs.areas >= 0.15 * _median(blobs.areas) if len(blobs.areas) else np.zeros(0, bool)
     if keep.sum() != N_MARKERS - 1:
         return None
@@ -629,15 +630,21 @@ def _split_merged_pair(frame: np.ndarray, blobs: Blobs, cfg: TrackConfig) -> Blo
     _, _, _, moments, _ = refine_centres(frame, centres[j:j + 1], whole, weights=weights,
                                          reach=1.5)
     value, vector = np.linalg.eigh(moments[0])
+    if value[1] < 2.0 * value[0]:
+        return None  # round: one large sticker (nearer the camera), not two a radius apart
     radius = np.sqrt(areas[j] / 2.0 / np.pi)
     apart = 2.0 * np.sqrt(max(value[1] - radius ** 2 / 4.0, 0.0))
     start = centres[j] + np.outer([-0.5, 0.5], apart * vector[:, 1])
     pair, _, residual = fit_overlapping_pair(frame, start, circle_shapes(np.full(2, radius)),
                                              weights=weights)
-    if not residual < 0.3 or np.linalg.norm(pair[1] - pair[0]) < 0.5 * radius:
+    if not residual < 0.3 or np.linalg.norm(pair[1] - pair[0]) < radius:
         return None
-    return Blobs(centres=np.vstack([np.delete(centres, j, axis=0), pair]),
-                 areas=np.r_[np.delete(areas, j), areas[j] / 2.0, areas[j] / 2.0])
+    split = Blobs(centres=np.vstack([np.delete(centres, j, axis=0), pair]),
+                  areas=np.r_[np.delete(areas, j), areas[j] / 2.0, areas[j] / 2.0])
+    labels = np.argsort(label_markers(split.centres))[-2:]  # the SPEC indices of the two
+    if tuple(sorted(labels)) not in {tuple(sorted(p[:2])) for p in _PAIRS}:
+        return None  # stickers that touch are neighbours on the contours
+    return split
 
 
 def _first_good(frames, cfg: TrackConfig):

@@ -181,6 +181,17 @@ def test_a_corner_pair_touching_in_every_frame_is_split_to_label_them():
     result = evaluate(points, truth, np.ones(truth.shape[:2], dtype=bool))
     assert result["identity_swaps"] == 0 and result["detection_rate"] == 1.0
     assert result["rmse_px_all"] < 0.05
+    # a marker hidden throughout the start is still an error, even beside a sticker twice
+    # the others' area (nearer the camera): it is round, not two discs
+    visible = np.ones(truth.shape[:2], dtype=bool)
+    visible[:, 5] = False
+    frames = render(mouth_motion(40, seed=1), visible, noise=3.0)
+    large = render(mouth_motion(40, seed=1)[:, [2] * 16], np.eye(16, dtype=bool)[[0] * 40],
+                   radius=9.0, noise=3.0)
+    sticker = large[..., 1].astype(int) - large[..., 0] > 100
+    frames[sticker] = large[sticker]
+    with pytest.raises(tr.TrackingError, match="found at most 15 green blobs"):
+        tr.track(frames, config=TrackConfig())
 
 
 def test_smoothing_has_no_lag_and_keeps_gaps():
