@@ -42,8 +42,8 @@ Per frame:
 6. **Shapes**: a sticker seen whole and apart updates its ellipse; every
    :data:`REFIT_FRAMES` frames, an overlapping pair's two are fitted to their union.
 
-The first frame with 16 apart (within ``start_frames``; else the first with one pair merged
-into a double blob, split by :func:`fit_overlapping_pair`) is labelled; frames before it are
+The first frame with 16 apart (within ``start_frames``; else the first whose missing blobs are
+pairs merged into doubles, split by :func:`fit_overlapping_pair`) is labelled; frames before it are
 tracked backwards from it, once :data:`BACKWARD_AFTER` frames after it have shown the mouth's
 shapes (the model that predicts lost markers).
 """
@@ -609,40 +609,46 @@ def _labels_plausibly(blobs: Blobs) -> bool:
     return bool(_plausible(labelled, np.ones(N_MARKERS, dtype=bool), labelled, radius).all())
 
 
-def _split_merged_pair(frame: np.ndarray, blobs: Blobs, cfg: TrackConfig) -> Blobs | None:
-    """16 blobs from 15 of which one is two stickers merged (1.5 … 2.6 times the median
-    area; slivers under 15 % of it ignored), or None: the merged one split along its longer
-    axis (two equal discs whose centres lie s apart spread s²/4 more along it) and fitted to
-    its outline (:func:`fit_overlapping_pair`), if it is elongated like two discs at least a
-    radius apart and the two are labelled as a pair that touches (:data:`_PAIRS`). Stickers
-    placed close at a corner may touch in every frame of the start."""
+def _split_merged_pairs(frame: np.ndarray, blobs: Blobs, cfg: TrackConfig) -> Blobs | None:
+    """16 blobs from fewer of which as many as are missing are two stickers merged (1.5 … 2.6
+    times the median area; slivers under 15 % of it ignored), or None. Each merged one is
+    split along its longer axis (two equal discs whose centres lie s apart spread s²/4 more
+    along it) and fitted to its outline (:func:`fit_overlapping_pair`), if it is elongated
+    like two discs at least a radius apart, and the two must be labelled as a pair that
+    touches (:data:`_PAIRS`). Stickers placed close at a corner, or lips closed throughout
+    the start, may touch in every frame of it."""
     keep = blobs.areas >= 0.15 * _median(blobs.areas) if len(blobs.areas) else np.zeros(0, bool)
-    if keep.sum() != N_MARKERS - 1:
+    missing = N_MARKERS - int(keep.sum())
+    if not 1 <= missing <= 4:
         return None
     centres, areas = blobs.centres[keep], blobs.areas[keep]
     ratio = areas / _median(areas)
-    double = np.flatnonzero((ratio >= 1.5) & (ratio <= 2.6))
-    if len(double) != 1 or (ratio > 2.6).any():
+    doubles = np.flatnonzero((ratio >= 1.5) & (ratio <= 2.6))
+    if len(doubles) != missing or (ratio > 2.6).any():
         return None
-    j = double[0]
     weights = colour_weights(cfg.marker_colour)
-    whole = circle_shapes(np.array([np.sqrt(areas[j] / np.pi)]))
-    _, _, _, moments, _ = refine_centres(frame, centres[j:j + 1], whole, weights=weights,
+    whole = circle_shapes(np.sqrt(areas[doubles] / np.pi))
+    _, _, _, moments, _ = refine_centres(frame, centres[doubles], whole, weights=weights,
                                          reach=1.5)
-    value, vector = np.linalg.eigh(moments[0])
-    if value[1] < 2.0 * value[0]:
-        return None  # round: one large sticker (nearer the camera), not two a radius apart
-    radius = np.sqrt(areas[j] / 2.0 / np.pi)
-    apart = 2.0 * np.sqrt(max(value[1] - radius ** 2 / 4.0, 0.0))
-    start = centres[j] + np.outer([-0.5, 0.5], apart * vector[:, 1])
-    pair, _, residual = fit_overlapping_pair(frame, start, circle_shapes(np.full(2, radius)),
-                                             weights=weights)
-    if not residual < 0.3 or np.linalg.norm(pair[1] - pair[0]) < radius:
-        return None
-    split = Blobs(centres=np.vstack([np.delete(centres, j, axis=0), pair]),
-                  areas=np.r_[np.delete(areas, j), areas[j] / 2.0, areas[j] / 2.0])
-    labels = np.argsort(label_markers(split.centres))[-2:]  # the SPEC indices of the two
-    if tuple(sorted(labels)) not in {tuple(sorted(p[:2])) for p in _PAIRS}:
+    halves = []
+    for j, m in zip(doubles, moments, strict=True):
+        value, vector = np.linalg.eigh(m)
+        if value[1] < 2.0 * value[0]:
+            return None  # round: one large sticker (nearer the camera), not two apart
+        radius = np.sqrt(areas[j] / 2.0 / np.pi)
+        apart = 2.0 * np.sqrt(max(value[1] - radius ** 2 / 4.0, 0.0))
+        start = centres[j] + np.outer([-0.5, 0.5], apart * vector[:, 1])
+        pair, _, residual = fit_overlapping_pair(frame, start, circle_shapes(np.full(2, radius)),
+                                                 weights=weights)
+        if not residual < 0.3 or np.linalg.norm(pair[1] - pair[0]) < radius:
+            return None
+        halves.append(pair)
+    single = np.setdiff1d(np.arange(len(areas)), doubles)
+    split = Blobs(centres=np.vstack([centres[single], *halves]),
+                  areas=np.r_[areas[single], np.repeat(areas[doubles] / 2.0, 2)])
+    labels = np.argsort(label_markers(split.centres))[len(single):].reshape(-1, 2)
+    touching = {tuple(sorted(p[:2])) for p in _PAIRS}
+    if any(tuple(sorted(pair)) not in touching for pair in labels):
         return None  # stickers that touch are neighbours on the contours
     return split
 
@@ -665,7 +671,7 @@ def _first_good(frames, cfg: TrackConfig):
         if clean is not None and _labels_plausibly(clean):
             return buffered, len(buffered) - 1, clean
         if clean is None and merged is None:
-            split = _split_merged_pair(frame, blobs, cfg)
+            split = _split_merged_pairs(frame, blobs, cfg)
             if split is not None and _labels_plausibly(split):
                 merged = (len(buffered) - 1, split)
         if len(blobs.areas):

@@ -171,12 +171,19 @@ def test_frames_before_the_first_full_view_are_tracked_backwards(scene, count):
     assert _errors(points, truth[:count], visible).max() < 0.1
 
 
-def test_a_corner_pair_touching_in_every_frame_is_split_to_label_them():
-    """Stickers placed close at a mouth corner may never show apart: 15 blobs, one of them
-    two stickers. Labelling then splits that one along its longer axis, fits both to its
-    outline and tracks all 16 (this raised "found at most 15 green blobs" before)."""
+@pytest.mark.parametrize("case", ["corner pair", "lips closed"])
+def test_stickers_touching_in_every_frame_of_the_start_are_split_to_label_them(case):
+    """Stickers placed close at a mouth corner, or lips closed for the whole start, never
+    show apart: 15 (13) blobs, one (three) of them two stickers. Labelling then splits each
+    along its longer axis, fits both to its outline and tracks all 16 (this raised "found
+    at most 15 green blobs" before)."""
     truth = mouth_motion(40, seed=1)
-    truth[:, 8] = truth[:, 0] + [9.0, 1.0]  # inner_0 always over outer_0 (6 px discs)
+    if case == "corner pair":
+        truth[:, 8] = truth[:, 0] + [9.0, 1.0]  # inner_0 always over outer_0 (6 px discs)
+    else:  # each inner lower marker 9 px below its inner upper partner
+        for upper, lower in ((9, 15), (10, 14), (11, 13)):
+            middle = (truth[:, upper] + truth[:, lower]) / 2
+            truth[:, upper], truth[:, lower] = middle - [0, 4.5], middle + [0, 4.5]
     points, _ = tr.track(render(truth, noise=3.0), config=TrackConfig())
     result = evaluate(points, truth, np.ones(truth.shape[:2], dtype=bool))
     assert result["identity_swaps"] == 0 and result["detection_rate"] == 1.0
