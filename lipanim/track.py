@@ -602,6 +602,20 @@ def clean_blobs(blobs: Blobs) -> Blobs | None:
     return Blobs(centres=blobs.centres[keep], areas=blobs.areas[keep])
 
 
+def _without_strays(blobs: Blobs) -> Blobs:
+    """``blobs`` without those farther from every other than 3 times the median distance of
+    blobs to their nearest one (something green elsewhere in view), when more than 16
+    show."""
+    if len(blobs.areas) <= N_MARKERS:
+        return blobs
+    c = blobs.centres
+    d = np.hypot(c[:, None, 0] - c[None, :, 0], c[:, None, 1] - c[None, :, 1])
+    np.fill_diagonal(d, np.inf)
+    nearest = d.min(axis=1)
+    near = nearest <= 3.0 * _median(nearest)
+    return Blobs(centres=c[near], areas=blobs.areas[near])
+
+
 def _labels_plausibly(blobs: Blobs) -> bool:
     """Whether 16 blobs labelled by :func:`label_markers` read as two lip contours."""
     labelled = blobs.centres[label_markers(blobs.centres)]
@@ -655,7 +669,8 @@ def _split_merged_pairs(frame: np.ndarray, blobs: Blobs, cfg: TrackConfig) -> Bl
 
 def _first_good(frames, cfg: TrackConfig):
     """Scan up to cfg.start_frames frames for one with exactly 16 blobs, none of them
-    twice the usual size (two stickers touching) — slivers under 15 % of it ignored.
+    twice the usual size (two stickers touching) — slivers under 15 % of it and strays far
+    from the rest ignored.
 
     Returns (buffered frames, index of the good frame, its blobs); raises TrackingError
     (with a hint) when there is none.
@@ -666,7 +681,7 @@ def _first_good(frames, cfg: TrackConfig):
             raise TrackingError(f"frames must be (H, W, 3) uint8 RGB, got {frame.shape} "
                                 f"{frame.dtype}")
         buffered.append(frame)
-        blobs = detect_blobs(frame, cfg)
+        blobs = _without_strays(detect_blobs(frame, cfg))
         clean = clean_blobs(blobs)
         if clean is not None and _labels_plausibly(clean):
             return buffered, len(buffered) - 1, clean

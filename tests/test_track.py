@@ -201,6 +201,20 @@ def test_stickers_touching_in_every_frame_of_the_start_are_split_to_label_them(c
         tr.track(frames, config=TrackConfig())
 
 
+def test_green_things_elsewhere_in_view_do_not_stop_the_labelling():
+    """Two green discs in the corners of the view (a helmet part, a cable) make 18 blobs;
+    those far from all the others are left out and the 16 labelled (an error before)."""
+    truth = mouth_motion(40, seed=1)
+    frames = render(truth, noise=3.0)
+    rows, columns = np.mgrid[0:480, 0:640]
+    for y, x in ((40, 40), (420, 600)):
+        frames[:, (rows - y) ** 2 + (columns - x) ** 2 <= 64] = (40, 200, 70)
+    points, _ = tr.track(frames, config=TrackConfig())
+    result = evaluate(points, truth, np.ones(truth.shape[:2], dtype=bool))
+    assert result["identity_swaps"] == 0 and result["detection_rate"] == 1.0
+    assert result["rmse_px_all"] < 0.05
+
+
 def test_smoothing_has_no_lag_and_keeps_gaps():
     t = np.arange(40.0)
     points = np.zeros((40, 16, 2))
