@@ -8,10 +8,12 @@ top-left pixel, x right, y down, so pixel (row i, column j) is the point (j, i).
 Per frame:
 
 1. **Detect** blobs of the marker colour (HSV range) in a box around the predicted markers,
-   on a strided image (every 2nd pixel when stickers are large enough).
+   on a strided image (every 2nd pixel when stickers are large enough); in the whole frame
+   while fewer than 4 markers are tracked (the mouth covered: it may come back anywhere).
 2. If exactly 16 sticker-sized blobs show and none is two stickers touching, **label** them
    from the geometry (:func:`label_markers`), as in the first frame: identities are
-   re-anchored whenever the mouth shows every marker apart.
+   re-anchored whenever the mouth shows every marker apart (checked against the predictions
+   unless the mouth was lost).
 3. Else **predict** every marker: constant velocity from its last two positions (one found
    again: its part of the lips' velocity); a lost one from the others (a linear shape model
    of the mouth learned online from frames that showed all 16, else the motion of its own
@@ -257,6 +259,9 @@ class _Tracker:
         y0 = max(int(pred[:, 1].min() - margin), 0)
         x1 = min(int(pred[:, 0].max() + margin) + 1, self.w)
         y1 = min(int(pred[:, 1].max() + margin) + 1, self.h)
+        lost = seen.sum() < N_MARKERS // 4  # the mouth was lost (covered): it may come back
+        if lost:  # anywhere, to be labelled afresh
+            x0, y0, x1, y1 = 0, 0, self.w, self.h
         blobs = Blobs(np.zeros((0, 2)), np.zeros(0))
         if x1 - x0 > 0 and y1 - y0 > 0:
             blobs = detect_blobs(frame, cfg, roi=(x0, y0, x1, y1), stride=self.stride)
@@ -273,6 +278,8 @@ class _Tracker:
             if (not _plausible(est, everyone, est, self.radius).all()
                     or (label_markers(est) != np.arange(N_MARKERS)).any()):
                 clean = None  # the geometry does not read as two lip contours: track
+            elif lost:
+                pred = est  # labelled afresh: the predictions are where the mouth was
         if clean is None:
             pred = self._align(pred, seen, blobs)
             est, area, peak, shape, shared = refine_centres(

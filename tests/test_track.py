@@ -215,6 +215,20 @@ def test_green_things_elsewhere_in_view_do_not_stop_the_labelling():
     assert result["rmse_px_all"] < 0.05
 
 
+def test_a_mouth_covered_whole_is_found_again_where_it_comes_back():
+    """All 16 hidden for 10 frames (a hand over the mouth), back 125 px away: the whole frame
+    is searched while the mouth is lost and the first view of all 16 labelled afresh (before:
+    14 % of them found again, 7 swaps)."""
+    truth = mouth_motion(80, seed=1)
+    truth[40:] += [110.0, 60.0]
+    visible = np.ones(truth.shape[:2], dtype=bool)
+    visible[30:40] = False
+    points, _ = tr.track(render(truth, visible, noise=3.0), config=TrackConfig())
+    np.testing.assert_array_equal(np.isnan(points[..., 0]), ~visible)
+    result = evaluate(points, truth, visible)
+    assert result["identity_swaps"] == 0 and result["rmse_px_all"] < 0.05
+
+
 def test_smoothing_has_no_lag_and_keeps_gaps():
     t = np.arange(40.0)
     points = np.zeros((40, 16, 2))
