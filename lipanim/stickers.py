@@ -262,8 +262,12 @@ def _outside(x, y, cx, cy, u00, u01, u10, u11):
     U = [[u00, u01], [u10, u11]] maps onto the unit disc (negative inside): the first-order
     distance (ρ − 1) / |∇ρ|, ρ = |U (p − c)|."""
     dx, dy = x - cx, y - cy
-    z1 = u00 * dx + u01 * dy
-    z2 = u10 * dx + u11 * dy
+    return _outside_z(u00 * dx + u01 * dy, u10 * dx + u11 * dy, u00, u01, u10, u11)
+
+
+@numba.njit(cache=True, nogil=True)
+def _outside_z(z1, z2, u00, u01, u10, u11):
+    """:func:`_outside` of the pixel whose image on the unit disc is z = U (p − c)."""
     rho = math.sqrt(z1 * z1 + z2 * z2) + 1e-6
     g1 = u00 * z1 + u10 * z2  # Uᵀ z = ρ ∇ρ
     g2 = u01 * z1 + u11 * z2
@@ -311,9 +315,9 @@ def _thresholds(frame, starts, half, weights):
     border = np.zeros(8 * half)
     for i in range(len(starts)):
         sx, sy = starts[i, 0], starts[i, 1]
+        top, bottom = min(max(sy - half, 0), h - 1), min(max(sy + half, 0), h - 1)
+        left, right = min(max(sx - half, 0), w - 1), min(max(sx + half, 0), w - 1)
         for k in range(2 * half):  # clockwise from the top-left corner: top, right, bottom, left
-            top, bottom = min(max(sy - half, 0), h - 1), min(max(sy + half, 0), h - 1)
-            left, right = min(max(sx - half, 0), w - 1), min(max(sx + half, 0), w - 1)
             border[k] = _colour(frame, top, min(max(sx - half + k, 0), w - 1), weights)
             border[k + 2 * half] = _colour(frame, min(max(sy - half + k, 0), h - 1), right,
                                            weights)
@@ -346,10 +350,11 @@ def _refine(frame, weights, centres, unit, semi, active, half, iterations, reach
     near = np.zeros(m, dtype=np.int64)
     # |U| (the largest eigenvalue of the symmetric U) is 1 / the semi-minor axis, so a pixel
     # with ρ = |U (p − c)| > 1 + g |U| lies more than g px outside: skipped without a sqrt
-    norm = np.zeros(m)
+    norm, covering = np.zeros(m), np.zeros(m)
     for i in range(m):
         a, b, d = unit[i, 0, 0], unit[i, 0, 1], unit[i, 1, 1]
         norm[i] = abs(0.5 * (a + d)) + math.sqrt(0.25 * (a - d) ** 2 + b * b)
+        covering[i] = (1.0 + 0.5 * norm[i] + 1e-3) ** 2  # ρ² beyond which it covers none
     for it in range(iterations):
         grow = reach if it == 0 else 1.0
         last = it == iterations - 1
@@ -376,7 +381,7 @@ def _refine(frame, weights, centres, unit, semi, active, half, iterations, reach
                     z1, z2 = u00 * dx + u01 * dy, u10 * dx + u11 * dy
                     if z1 * z1 + z2 * z2 > reached:
                         continue
-                    out = _outside(x, y, c[i, 0], c[i, 1], u00, u01, u10, u11)
+                    out = _outside_z(z1, z2, u00, u01, u10, u11)
                     if out > grow:
                         continue
                     own = min(max(0.5 - out, 0.0), 1.0)  # its predicted coverage of the pixel
@@ -386,10 +391,9 @@ def _refine(frame, weights, centres, unit, semi, active, half, iterations, reach
                         uj = unit[j]
                         ex, ey = x - c[j, 0], y - c[j, 1]
                         w1, w2 = uj[0, 0] * ex + uj[0, 1] * ey, uj[1, 0] * ex + uj[1, 1] * ey
-                        if w1 * w1 + w2 * w2 > (1.0 + 0.5 * norm[j] + 1e-3) ** 2:
+                        if w1 * w1 + w2 * w2 > covering[j]:
                             continue  # over ½ px outside its ellipse: it covers none
-                        theirs = 0.5 - _outside(x, y, c[j, 0], c[j, 1], uj[0, 0], uj[0, 1],
-                                                uj[1, 0], uj[1, 1])
+                        theirs = 0.5 - _outside_z(w1, w2, uj[0, 0], uj[0, 1], uj[1, 0], uj[1, 1])
                         others = max(others, min(theirs, 1.0))
                     cut += min(own, others)
                     value = _colour(frame, y, x, weights) - thresh[i]
@@ -456,8 +460,7 @@ def fit_overlapping_pair(frame: np.ndarray, centres: np.ndarray, shapes: np.ndar
     observed = np.maximum(value.ravel() - background - 3.0 * spread, 0.0).astype(np.float64)
     theta = np.concatenate([_ellipse_parameters(c, s) for c, s in zip(centres, shapes,
                                                                        strict=True)])
-    near = (_soft_coverage(px, py, theta[None, :5], 3.0)[0] > 0) | (
-        _soft_coverage(px, py, theta[None, 5:], 3.0)[0] > 0)
+    near = _union(px, py, theta, 3.0) > 0
     px, py, observed = px[near], py[near], observed[near]
     if not (observed > 0).any():
         return centres, shapes, np.inf
@@ -470,14 +473,15 @@ def fit_overlapping_pair(frame: np.ndarray, centres: np.ndarray, shapes: np.ndar
 
 
 @numba.njit(cache=True, nogil=True)
-def _union(px, py, theta):
+def _union(px, py, theta, grow=0.0):
     """(N,): the larger of the two ellipses' (``theta`` (10,): two :func:`_ellipse_parameters`)
-    soft coverages of the pixels at ``px``, ``py`` (N,) px."""
+    soft coverages of the pixels at ``px``, ``py`` (N,) px, both grown by ``grow`` px:
+    clip(½ + grow − the first-order distance outside, 0, 1)."""
     out = np.zeros(len(px))
     for n in range(len(px)):
         a = _outside(px[n], py[n], theta[0], theta[1], theta[2], theta[3], 0.0, theta[4])
         b = _outside(px[n], py[n], theta[5], theta[6], theta[7], theta[8], 0.0, theta[9])
-        out[n] = min(max(0.5 - min(a, b), 0.0), 1.0)
+        out[n] = min(max(0.5 + grow - min(a, b), 0.0), 1.0)
     return out
 
 
@@ -530,18 +534,3 @@ def _ellipse_shape(parameters: np.ndarray) -> np.ndarray:
     """(2, 2) px²: the second moments of the ellipse of :func:`_ellipse_parameters`."""
     factor = np.array([[parameters[2], 0.0], [parameters[3], parameters[4]]])
     return np.linalg.inv(factor @ factor.T) / 4.0
-
-
-@numba.njit(cache=True, nogil=True)
-def _soft_coverage(px: np.ndarray, py: np.ndarray, parameters: np.ndarray,
-                   grow: float = 0.0) -> np.ndarray:
-    """(P, N): how much of each pixel (centres ``px``, ``py`` (N,) px) each ellipse
-    (``parameters`` (P, 5), see :func:`_ellipse_parameters`) grown by ``grow`` px covers:
-    clip(½ + grow − its first-order distance outside, 0, 1)."""
-    out = np.zeros((parameters.shape[0], len(px)))
-    for p in range(parameters.shape[0]):
-        cx, cy, l11, l21, l22 = parameters[p]
-        for n in range(len(px)):  # z = Lᵀ (x − c): the unit disc's frame
-            out[p, n] = min(max(0.5 + grow - _outside(px[n], py[n], cx, cy, l11, l21, 0.0,
-                                                       l22), 0.0), 1.0)
-    return out

@@ -597,16 +597,24 @@ def _moves_with_its_lip(motion: np.ndarray, ok: np.ndarray, *, apart: float = 3.
     return keep
 
 
+def _without_slivers(blobs: Blobs) -> Blobs:
+    """``blobs`` without those under 15 % of their median area (a sticker's edge showing past
+    a lip)."""
+    if len(blobs.areas) == 0:
+        return blobs
+    keep = blobs.areas >= 0.15 * _median(blobs.areas)
+    return Blobs(centres=blobs.centres[keep], areas=blobs.areas[keep])
+
+
 def clean_blobs(blobs: Blobs) -> Blobs | None:
-    """``blobs`` without slivers (under 15 % of the median area: a sticker's edge showing past
-    a lip) if exactly 16 remain and none is 2.3 times the median (two stickers touching);
-    else None."""
+    """``blobs`` without slivers (:func:`_without_slivers`) if exactly 16 remain and none is
+    2.3 times the median (two stickers touching); else None."""
     if len(blobs.areas) < N_MARKERS:
         return None
-    keep = blobs.areas >= 0.15 * _median(blobs.areas)
-    if keep.sum() != N_MARKERS or blobs.areas[keep].max() > 2.3 * _median(blobs.areas[keep]):
+    sized = _without_slivers(blobs)
+    if len(sized.areas) != N_MARKERS or sized.areas.max() > 2.3 * _median(sized.areas):
         return None
-    return Blobs(centres=blobs.centres[keep], areas=blobs.areas[keep])
+    return sized
 
 
 def _without_strays(blobs: Blobs) -> Blobs:
@@ -638,11 +646,11 @@ def _split_merged_pairs(frame: np.ndarray, blobs: Blobs, cfg: TrackConfig) -> Bl
     like two discs at least a radius apart, and the two must be labelled as a pair that
     touches (:data:`_PAIRS`). Stickers placed close at a corner, or lips closed throughout
     the start, may touch in every frame of it."""
-    keep = blobs.areas >= 0.15 * _median(blobs.areas) if len(blobs.areas) else np.zeros(0, bool)
-    missing = N_MARKERS - int(keep.sum())
+    sized = _without_slivers(blobs)
+    missing = N_MARKERS - len(sized.areas)
     if not 1 <= missing <= 4:
         return None
-    centres, areas = blobs.centres[keep], blobs.areas[keep]
+    centres, areas = sized.centres, sized.areas
     ratio = areas / _median(areas)
     doubles = np.flatnonzero((ratio >= 1.5) & (ratio <= 2.6))
     if len(doubles) != missing or (ratio > 2.6).any():
@@ -696,10 +704,7 @@ def _first_good(frames, cfg: TrackConfig):
             split = _split_merged_pairs(frame, blobs, cfg)
             if split is not None and _labels_plausibly(split):
                 merged = (len(buffered) - 1, split)
-        if len(blobs.areas):
-            counts.append(int((blobs.areas >= 0.15 * _median(blobs.areas)).sum()))
-        else:
-            counts.append(0)
+        counts.append(len(_without_slivers(blobs).areas))
         if len(buffered) >= cfg.start_frames:
             break
     if not buffered:
