@@ -690,7 +690,7 @@ def _first_good(frames, cfg: TrackConfig):
     Returns (buffered frames, index of the good frame, its blobs); raises TrackingError
     (with a hint) when there is none.
     """
-    buffered, counts, merged = [], [], None
+    buffered, scanned = [], []
     for frame in frames:
         if frame.ndim != 3 or frame.shape[2] != 3 or frame.dtype != np.uint8:
             raise TrackingError(f"frames must be (H, W, 3) uint8 RGB, got {frame.shape} "
@@ -700,17 +700,16 @@ def _first_good(frames, cfg: TrackConfig):
         clean = clean_blobs(blobs)
         if clean is not None and _labels_plausibly(clean):
             return buffered, len(buffered) - 1, clean
-        if clean is None and merged is None:
-            split = _split_merged_pairs(frame, blobs, cfg)
-            if split is not None and _labels_plausibly(split):
-                merged = (len(buffered) - 1, split)
-        counts.append(len(_without_slivers(blobs).areas))
+        scanned.append(blobs)
         if len(buffered) >= cfg.start_frames:
             break
     if not buffered:
         raise TrackingError("the video has no frames")
-    if merged is not None:  # no frame shows all 16 apart: two touch in every one
-        return buffered, merged[0], merged[1]
+    for index, (frame, blobs) in enumerate(zip(buffered, scanned, strict=True)):
+        split = _split_merged_pairs(frame, blobs, cfg)  # two touch in every frame
+        if split is not None and _labels_plausibly(split):
+            return buffered, index, split
+    counts = [len(_without_slivers(blobs).areas) for blobs in scanned]
     colour, most, least = cfg.marker_colour, max(counts), min(counts)
     where = f"in the first {len(buffered)} frame{'s' * (len(buffered) > 1)}"
     if most == 0:
