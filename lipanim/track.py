@@ -639,41 +639,41 @@ def _labels_plausibly(blobs: Blobs) -> bool:
 
 
 def _split_merged_pairs(frame: np.ndarray, blobs: Blobs, cfg: TrackConfig) -> Blobs | None:
-    """16 blobs from fewer of which as many as are missing are two stickers merged (1.5 … 2.6
-    times the median area; slivers under 15 % of it ignored), or None. Each merged one is
-    split along its longer axis (two equal discs whose centres lie s apart spread s²/4 more
-    along it) and fitted to its outline (:func:`fit_overlapping_pair`), if it is elongated
-    like two discs at least a radius apart, and the two must be labelled as a pair that
-    touches (:data:`_PAIRS`). Stickers placed close at a corner, or lips closed throughout
-    the start, may touch in every frame of it."""
+    """16 blobs from fewer of which as many as are missing are two stickers merged (slivers
+    under 15 % of the median area ignored), or None. Each elongated blob (the larger of its
+    second moments twice the smaller) is split along its longer axis (two equal discs whose
+    centres lie s apart spread s²/4 more along it) and fitted to its outline
+    (:func:`fit_overlapping_pair`); the ones whose two fitted stickers lie farthest apart, at
+    least a radius, are taken as the merged ones (sizes do not tell them: stickers facing the
+    camera show up to three times the area of those turned away at the corners), and the two
+    must be labelled as a pair that touches (:data:`_PAIRS`). Stickers placed close at a
+    corner, or lips closed throughout the start, may touch in every frame of it."""
     sized = _without_slivers(blobs)
     missing = N_MARKERS - len(sized.areas)
-    if not 1 <= missing <= 4:
+    if not 1 <= missing <= 4 or (sized.areas > 2.6 * _median(sized.areas)).any():
         return None
     centres, areas = sized.centres, sized.areas
-    ratio = areas / _median(areas)
-    doubles = np.flatnonzero((ratio >= 1.5) & (ratio <= 2.6))
-    if len(doubles) != missing or (ratio > 2.6).any():
-        return None
     weights = colour_weights(cfg.marker_colour)
-    whole = circle_shapes(np.sqrt(areas[doubles] / np.pi))
-    _, _, _, moments, _ = refine_centres(frame, centres[doubles], whole, weights=weights,
-                                         reach=1.5)
-    halves = []
-    for j, m in zip(doubles, moments, strict=True):
+    _, _, _, moments, _ = refine_centres(frame, centres, circle_shapes(np.sqrt(areas / np.pi)),
+                                         weights=weights, reach=1.5)
+    split = {}  # blob index: (its two stickers' centres (2, 2) px, their distance / radius)
+    for j, m in enumerate(moments):
         value, vector = np.linalg.eigh(m)
         if value[1] < 2.0 * value[0]:
-            return None  # round: one large sticker (nearer the camera), not two apart
+            continue  # round: one sticker (a large one nearer the camera), not two apart
         radius = np.sqrt(areas[j] / 2.0 / np.pi)
         apart = 2.0 * np.sqrt(max(value[1] - radius ** 2 / 4.0, 0.0))
         start = centres[j] + np.outer([-0.5, 0.5], apart * vector[:, 1])
         pair, _, residual = fit_overlapping_pair(frame, start, circle_shapes(np.full(2, radius)),
                                                  weights=weights)
-        if not residual < 0.3 or np.linalg.norm(pair[1] - pair[0]) < radius:
-            return None
-        halves.append(pair)
+        distance = np.linalg.norm(pair[1] - pair[0]) / radius
+        if residual < 0.3 and distance >= 1.0:
+            split[j] = (pair, distance)
+    if len(split) < missing:
+        return None
+    doubles = sorted(split, key=lambda j: -split[j][1])[:missing]
     single = np.setdiff1d(np.arange(len(areas)), doubles)
-    split = Blobs(centres=np.vstack([centres[single], *halves]),
+    split = Blobs(centres=np.vstack([centres[single], *(split[j][0] for j in doubles)]),
                   areas=np.r_[areas[single], np.repeat(areas[doubles] / 2.0, 2)])
     labels = np.argsort(label_markers(split.centres))[len(single):].reshape(-1, 2)
     touching = {tuple(sorted(p[:2])) for p in _PAIRS}

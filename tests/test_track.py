@@ -171,20 +171,39 @@ def test_frames_before_the_first_full_view_are_tracked_backwards(scene, count):
     assert _errors(points, truth[:count], visible).max() < 0.1
 
 
-@pytest.mark.parametrize("case", ["corner pair", "lips closed"])
+def _with_larger(frames: np.ndarray, truth: np.ndarray, markers: list, radius: float):
+    """``frames`` with the stickers of ``markers`` drawn at ``radius`` px (nearer the
+    camera), the rest as they were (the same skin and noise)."""
+    large = render(truth, radius=radius, noise=3.0)
+    ys, xs = np.mgrid[:frames.shape[1], :frames.shape[2]]
+    out = frames.copy()
+    for i in range(len(frames)):
+        near = np.zeros(frames.shape[1:3], dtype=bool)
+        for j in markers:
+            near |= np.hypot(xs - truth[i, j, 0], ys - truth[i, j, 1]) < radius + 2
+        out[i][near] = large[i][near]
+    return out
+
+
+@pytest.mark.parametrize("case", ["corner pair", "lips closed", "corner pair, sizes vary"])
 def test_stickers_touching_in_every_frame_of_the_start_are_split_to_label_them(case):
     """Stickers placed close at a mouth corner, or lips closed for the whole start, never
     show apart: 15 (13) blobs, one (three) of them two stickers. Labelling then splits each
     along its longer axis, fits both to its outline and tracks all 16 (this raised "found
-    at most 15 green blobs" before)."""
+    at most 15 green blobs" before). Stickers facing the camera show more area than two at
+    a turned-away corner: the merged ones are told by their outline, not their size (with
+    the upper lip's three 1.5 times as wide, this raised the same error before)."""
     truth = mouth_motion(40, seed=1)
-    if case == "corner pair":
+    if case.startswith("corner pair"):
         truth[:, 8] = truth[:, 0] + [9.0, 1.0]  # inner_0 always over outer_0 (6 px discs)
     else:  # each inner lower marker 9 px below its inner upper partner
         for upper, lower in ((9, 15), (10, 14), (11, 13)):
             middle = (truth[:, upper] + truth[:, lower]) / 2
             truth[:, upper], truth[:, lower] = middle - [0, 4.5], middle + [0, 4.5]
-    points, _ = tr.track(render(truth, noise=3.0), config=TrackConfig())
+    frames = render(truth, noise=3.0)
+    if case.endswith("sizes vary"):
+        frames = _with_larger(frames, truth, [1, 2, 3], radius=9.0)
+    points, _ = tr.track(frames, config=TrackConfig())
     result = evaluate(points, truth, np.ones(truth.shape[:2], dtype=bool))
     assert result["identity_swaps"] == 0 and result["detection_rate"] == 1.0
     assert result["rmse_px_all"] < 0.05
