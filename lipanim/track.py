@@ -41,13 +41,14 @@ Per frame:
    pair) is found next to an unclaimed blob takes that blob, the two ordered as the contour
    orders them; one merged into its partner's blob is fitted out of it
    (:func:`fit_overlapping_pair`).
-6. **Shapes**: a sticker seen whole and apart updates its ellipse; every
-   :data:`REFIT_FRAMES` frames, an overlapping pair's two are fitted to their union.
+6. **Shapes**: a sticker seen whole and apart updates its ellipse; in every frame where the
+   two of a pair overlap, both are fitted to their union.
 
-The first frame with 16 apart (within ``start_frames``; else the first whose missing blobs are
-pairs merged into doubles, split by :func:`fit_overlapping_pair`) is labelled; frames before it are
-tracked backwards from it, once :data:`BACKWARD_AFTER` frames after it have shown the mouth's
-shapes (the model that predicts lost markers).
+The first frame with 16 apart and the mouth still (within ``start_frames``; else the first
+with 16 apart, else the first whose missing blobs are pairs merged into doubles, split by
+:func:`fit_overlapping_pair`) is labelled; frames before it are tracked backwards from it,
+once :data:`BACKWARD_AFTER` frames after it have shown the mouth's shapes (the model that
+predicts lost markers).
 """
 
 import itertools
@@ -76,7 +77,7 @@ from lipanim.stickers import (
 
 _FAR = 1e12
 OVERLAP_FRACTION = 0.8  # found and lost stickers nearer than this × their semi-axes: unsure
-REFIT_FRAMES = 5  # frames between fits of overlapping pairs' shapes
+STILL_RADII = 4.0  # the labelled frame's stickers moved under this × their radius a frame
 MERGED_AREA = 1.5  # a blob of this times a sticker's usual area is two stickers merged
 BACKWARD_AFTER = 60  # frames tracked forward before the ones before the first good frame
 DEFAULTS = TrackConfig()
@@ -161,7 +162,6 @@ class _Tracker:
     def __init__(self, frame_shape, centres, areas, peaks, shapes, cfg: TrackConfig):
         self.cfg = cfg
         self.shapes = shapes.copy()  # (16, 2, 2) px²: each sticker's image ellipse
-        self.shape_age = np.full(N_MARKERS, REFIT_FRAMES)  # frames since it was measured
         self.h, self.w = frame_shape[:2]
         self.pos = centres.copy()
         self.prev = np.full_like(centres, np.nan)
@@ -321,19 +321,19 @@ class _Tracker:
         # a sticker seen whole and apart shows its shape (the lip turns it: it changes)
         whole = ok & (shared <= 0) & (area >= 0.9 * self.ref_area)
         self.shapes[whole] = 0.5 * self.shapes[whole] + 0.5 * shape[whole]
-        self.shape_age += 1
-        self.shape_age[whole] = 0
         self._refit_overlapping(frame, new, ok, shared)
         return new, conf
 
     def _refit_overlapping(self, frame, points, ok, shared) -> None:
         """Fit the shapes of found pairs whose stickers overlap (the two layers of a corner
-        or a column) from their union's outline (:func:`fit_overlapping_pair`), when one's
-        shape is :data:`REFIT_FRAMES` old; kept if the fit is close and plausible."""
+        or a column) from their union's outline (:func:`fit_overlapping_pair`), kept if the
+        fit is close and plausible. Every frame: the lips turn the stickers and change their
+        shapes, and the shared refinement with stale ones settles up to px off (the template's
+        left corner sticker: 0.70 → 0.54 px RMSE on the clean session, 0.52 → 0.30 px with
+        lossless H.264)."""
         for a, b in _LAYER_PAIRS:
             pair = [a, b]
-            if not (ok[pair].all() and (shared[pair] > 0).all()
-                    and self.shape_age[pair].max() >= REFIT_FRAMES):
+            if not (ok[pair].all() and (shared[pair] > 0).all()):
                 continue
             centres, shapes, residual = fit_overlapping_pair(
                 frame, points[pair], self.shapes[pair], weights=self.weights)
@@ -342,7 +342,6 @@ class _Tracker:
                     and np.all((areas > 0.6 * self.ref_area[pair])
                                & (areas < 1.6 * self.ref_area[pair]))):
                 self.shapes[pair] = shapes
-            self.shape_age[pair] = 0  # kept or not, the next try is REFIT_FRAMES later
 
     def _over_a_lost_one(self, est: np.ndarray, pred: np.ndarray, ok: np.ndarray) -> np.ndarray:
         """(16,) bool: found markers whose sticker overlaps where a lost one should be (their
@@ -682,15 +681,28 @@ def _split_merged_pairs(frame: np.ndarray, blobs: Blobs, cfg: TrackConfig) -> Bl
     return split
 
 
+def _still(blobs: Blobs, before: Blobs) -> bool:
+    """Whether every one of ``blobs`` lies within :data:`STILL_RADII` sticker radii (of their
+    median area) of one of the blobs ``before`` (the frame before)."""
+    if len(before.areas) == 0:
+        return False
+    radius = np.sqrt(_median(blobs.areas) / np.pi)
+    d = np.linalg.norm(blobs.centres[:, None] - before.centres[None], axis=-1)
+    return bool((d.min(axis=1) < STILL_RADII * radius).all())
+
+
 def _first_good(frames, cfg: TrackConfig):
     """Scan up to cfg.start_frames frames for one with exactly 16 blobs, none of them
     twice the usual size (two stickers touching) — slivers under 15 % of it and strays far
-    from the rest ignored.
+    from the rest ignored — and the mouth still (:func:`_still`: a sticker moving two
+    diameters a frame is smeared over its own size at a half-frame exposure, and the pieces
+    of such streaks pass for markers, labelled wrongly); failing that, the first such frame,
+    moving or not.
 
     Returns (buffered frames, index of the good frame, its blobs); raises TrackingError
     (with a hint) when there is none.
     """
-    buffered, scanned = [], []
+    buffered, scanned, moving = [], [], None
     for frame in frames:
         if frame.ndim != 3 or frame.shape[2] != 3 or frame.dtype != np.uint8:
             raise TrackingError(f"frames must be (H, W, 3) uint8 RGB, got {frame.shape} "
@@ -699,10 +711,15 @@ def _first_good(frames, cfg: TrackConfig):
         blobs = _without_strays(detect_blobs(frame, cfg))
         clean = clean_blobs(blobs)
         if clean is not None and _labels_plausibly(clean):
-            return buffered, len(buffered) - 1, clean
+            if scanned and _still(clean, scanned[-1]):
+                return buffered, len(buffered) - 1, clean
+            if moving is None:
+                moving = len(buffered) - 1, clean
         scanned.append(blobs)
         if len(buffered) >= cfg.start_frames:
             break
+    if moving is not None:
+        return buffered, *moving
     if not buffered:
         raise TrackingError("the video has no frames")
     for index, (frame, blobs) in enumerate(zip(buffered, scanned, strict=True)):

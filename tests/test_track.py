@@ -220,6 +220,25 @@ def test_stickers_touching_in_every_frame_of_the_start_are_split_to_label_them(c
         tr.track(frames, config=TrackConfig())
 
 
+def test_the_labelled_frame_is_one_where_the_mouth_is_still():
+    """Fast motion smears the stickers, and the pieces of the streaks may pass for 16 markers
+    in the wrong places (a fast-speech session with motion blur was labelled wrongly and lost
+    all of its identities: 31 swaps). A frame whose blobs each lie within STILL_RADII radii of
+    the frame before is labelled first; when no frame is still, the first with 16 apart."""
+    still = mouth_motion(1, seed=1)[0]
+    jump = tr.STILL_RADII * 6.0 + 6.0  # px: more than STILL_RADII radii of the 6 px discs
+    truth = np.stack([still, still + [jump, 0.0], still + [2 * jump, 0.0], still + [2 * jump, 0.0]])
+    visible = np.ones(truth.shape[:2], dtype=bool)
+    visible[0, 5] = False  # frame 0 cannot be labelled
+    frames = render(truth, visible, noise=3.0)
+    _, start, blobs = tr._first_good(iter(frames), TrackConfig())
+    assert start == 3
+    labelled = blobs.centres[tr.label_markers(blobs.centres)]
+    assert np.abs(labelled - truth[3]).max() < 0.5
+    _, start, _ = tr._first_good(iter(frames[:3]), TrackConfig())
+    assert start == 1  # none still: the first with all 16 apart
+
+
 def test_green_things_elsewhere_in_view_do_not_stop_the_labelling():
     """Two green discs in the corners of the view (a helmet part, a cable) make 18 blobs;
     those far from all the others are left out and the 16 labelled (an error before)."""
