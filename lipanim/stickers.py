@@ -437,12 +437,13 @@ def fit_overlapping_pair(frame: np.ndarray, centres: np.ndarray, shapes: np.ndar
 
     Where two stickers overlap their shapes cannot be measured apart, and without them the
     shared refinement is off by px (the template's left corner pair: 2.3 px with round
-    shapes, 0.16 px with these). The colour weight over a box round both (background- and
-    noise-subtracted as in :func:`refine_centres`, over its 90th percentile: coverage) is
-    fitted by Levenberg–Marquardt with the larger of the two ellipses' soft coverages
-    (clip(½ − distance outside, 0, 1)), each ellipse 5 parameters (centre and the Cholesky
-    factor of its quadratic form), from ``centres`` (2, 2) and ``shapes`` (2, 2, 2). Pixels
-    more than 3 px outside both starting ellipses are left out (other stickers)."""
+    shapes, 0.16 px with these). The colour weight over a box round both (less its border's
+    median and 3 robust standard deviations, as in :func:`refine_centres`; over its 90th
+    percentile: coverage, :func:`_pair_pixels`) is fitted by Levenberg–Marquardt with the
+    larger of the two ellipses' soft coverages (clip(½ − distance outside, 0, 1)), each
+    ellipse 5 parameters (centre and the Cholesky factor of its quadratic form), from
+    ``centres`` (2, 2) and ``shapes`` (2, 2, 2). Pixels more than 3 px outside both starting
+    ellipses are left out (other stickers)."""
     h, w = frame.shape[:2]
     reach = ellipse_frames(np.asarray(shapes, dtype=np.float64))[1].max() + 4
     x0, y0 = (np.floor(centres.min(axis=0) - reach)).astype(int).clip(0)
@@ -450,26 +451,61 @@ def fit_overlapping_pair(frame: np.ndarray, centres: np.ndarray, shapes: np.ndar
     y1 = int(min(np.ceil(centres[:, 1].max() + reach) + 1, h))
     if x1 - x0 < 3 or y1 - y0 < 3:  # off the image
         return centres, shapes, np.inf
-    value = frame[y0:y1, x0:x1].reshape(-1, 3).astype(np.float32) @ weights
-    value = value.reshape(y1 - y0, x1 - x0)
-    border = np.concatenate([value[0], value[-1], value[1:-1, 0], value[1:-1, -1]])
-    background = np.median(border)
-    spread = np.median(np.abs(border - background)) * 1.4826
-    ys, xs = np.mgrid[y0:y1, x0:x1]
-    px, py = xs.ravel().astype(np.float64), ys.ravel().astype(np.float64)
-    observed = np.maximum(value.ravel() - background - 3.0 * spread, 0.0).astype(np.float64)
     theta = np.concatenate([_ellipse_parameters(c, s) for c, s in zip(centres, shapes,
                                                                        strict=True)])
-    near = _union(px, py, theta, 3.0) > 0
-    px, py, observed = px[near], py[near], observed[near]
-    if not (observed > 0).any():
+    px, py, observed = _pair_pixels(np.ascontiguousarray(frame), x0, y0, x1, y1,
+                                    np.asarray(weights, dtype=np.float64), theta)
+    if len(observed) == 0:
         return centres, shapes, np.inf
-    observed = np.clip(observed / np.percentile(observed[observed > 0], 90), 0.0, 1.0)
 
     theta, error = _fit_union(px, py, observed, theta, iterations)
     found = np.array([theta[:2], theta[5:7]])
     fitted_shapes = np.array([_ellipse_shape(theta[:5]), _ellipse_shape(theta[5:])])
     return found, fitted_shapes, math.sqrt(error / len(observed))
+
+
+@numba.njit(cache=True, nogil=True)
+def _pair_pixels(frame, x0, y0, x1, y1, weights, theta):
+    """The pixels of the box [x0, x1) × [y0, y1) within 3 px of either ellipse of ``theta``
+    (10,): their x, y (N,) px and coverage (N,): the colour projection less the box border's
+    median and 3 robust standard deviations, clipped at 0, over the 90th percentile of its
+    positive values (none: N = 0)."""
+    nx, ny = x1 - x0, y1 - y0
+    border = np.zeros(2 * nx + 2 * (ny - 2))
+    k = 0
+    for x in range(x0, x1):
+        border[k], border[k + 1] = _colour(frame, y0, x, weights), _colour(frame, y1 - 1, x,
+                                                                            weights)
+        k += 2
+    for y in range(y0 + 1, y1 - 1):
+        border[k], border[k + 1] = _colour(frame, y, x0, weights), _colour(frame, y, x1 - 1,
+                                                                            weights)
+        k += 2
+    middle = len(border) // 2
+    background = _select(border, middle)
+    for n in range(len(border)):
+        border[n] = abs(border[n] - background)
+    threshold = background + 3.0 * 1.4826 * _select(border, middle)
+    px, py = np.zeros(nx * ny), np.zeros(nx * ny)
+    for y in range(y0, y1):
+        for x in range(x0, x1):
+            px[(y - y0) * nx + x - x0], py[(y - y0) * nx + x - x0] = x, y
+    near = _union(px, py, theta, 3.0) > 0
+    px, py = px[near], py[near]
+    observed = np.zeros(len(px))
+    positive = 0
+    for n in range(len(px)):
+        observed[n] = max(_colour(frame, int(py[n]), int(px[n]), weights) - threshold, 0.0)
+        positive += observed[n] > 0
+    if positive == 0:
+        return px[:0], py[:0], observed[:0]
+    values = observed[observed > 0].copy()
+    rank = 0.9 * (len(values) - 1)  # np.percentile's linear interpolation
+    low = int(math.floor(rank))
+    below = _select(values, low)
+    above = _select(values, min(low + 1, len(values) - 1)) if rank > low else below
+    top = below + (rank - low) * (above - below)
+    return px, py, np.minimum(observed / top, 1.0)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -486,14 +522,28 @@ def _union(px, py, theta, grow=0.0):
 
 
 @numba.njit(cache=True, nogil=True)
+def _coverage(px, py, theta, first):
+    """(N,): the soft coverage clip(½ − distance outside, 0, 1) of the pixels at ``px``,
+    ``py`` (N,) px by the ellipse of ``theta[first:first + 5]``."""
+    out = np.zeros(len(px))
+    for n in range(len(px)):
+        d = _outside(px[n], py[n], theta[first], theta[first + 1], theta[first + 2],
+                     theta[first + 3], 0.0, theta[first + 4])
+        out[n] = min(max(0.5 - d, 0.0), 1.0)
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
 def _fit_union(px, py, observed, theta, iterations):
     """Levenberg–Marquardt of :func:`_union` to ``observed`` (N,) coverage from ``theta``
-    (10,), forward-difference Jacobian, at most ``iterations`` steps (stops when a step
-    gains under 0.01 %): the fitted parameters and the squared error."""
+    (10,), forward-difference Jacobian (a parameter moves its own ellipse's coverage only),
+    at most ``iterations`` steps (stops when a step gains under 0.01 %): the fitted
+    parameters and the squared error."""
     steps = np.zeros(10)
     for p in range(10):
         steps[p] = 0.05 if p % 5 < 2 else abs(theta[p]) * 1e-3 + 1e-6
-    model = _union(px, py, theta)
+    own = (_coverage(px, py, theta, 0), _coverage(px, py, theta, 5))
+    model = np.maximum(own[0], own[1])
     error = ((model - observed) ** 2).sum()
     damping = 1e-3
     jacobian = np.zeros((10, len(px)))
@@ -502,7 +552,9 @@ def _fit_union(px, py, observed, theta, iterations):
         for p in range(10):
             moved = theta.copy()
             moved[p] += steps[p]
-            jacobian[p] = (_union(px, py, moved) - model) / steps[p]
+            first = 5 * (p // 5)
+            other = own[1] if first == 0 else own[0]
+            jacobian[p] = (np.maximum(_coverage(px, py, moved, first), other) - model) / steps[p]
         normal = jacobian @ jacobian.T
         gradient = jacobian @ (observed - model)
         for _ in range(5):
@@ -511,10 +563,11 @@ def _fit_union(px, py, observed, theta, iterations):
                 damped[p, p] += damping * (normal[p, p] + 1e-9)
             trial = theta + np.linalg.solve(damped, gradient)
             if trial[2] > 0 and trial[4] > 0 and trial[7] > 0 and trial[9] > 0:
-                fitted = _union(px, py, trial)
+                mine = (_coverage(px, py, trial, 0), _coverage(px, py, trial, 5))
+                fitted = np.maximum(mine[0], mine[1])
                 trial_error = ((fitted - observed) ** 2).sum()
                 if trial_error < error:
-                    theta, model, error = trial, fitted, trial_error
+                    theta, model, error, own = trial, fitted, trial_error, mine
                     damping = max(damping / 3.0, 1e-6)
                     break
             damping *= 10.0
