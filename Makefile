@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
 NODE_STAMP := node_modules/.installed-stamp
 
-.PHONY: help install demo test lint bench regress clean
+.PHONY: help install demo test lint bench stress regress clean
 
 help: ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-8s %s\n", $$1, $$2}'
@@ -33,6 +33,9 @@ lint: $(STAMP) ## ruff over the code and tests
 
 bench: $(STAMP) ## benchmarks: prints and writes bench/out/results.md
 	$(BIN)/python bench/run.py
+
+stress: $(STAMP) ## tracking on 16 harder synthetic sessions (made once, ~15 min): bench/out/stress.md
+	$(BIN)/python bench/stress.py
 
 regress: $(STAMP) ## every sample session through the pipeline, errors vs thresholds
 	$(BIN)/lipanim regress --out regress_out
