@@ -36,11 +36,12 @@ Per frame:
    breaks the contour's order (an upper-lip marker below its lower-lip partner, an inner
    corner outside its outer one), sits within 1.3 radii of another found marker (one
    sticker mostly over the other: which is which cannot be told), moves with the other lip,
-   overlaps where a lost marker should be, or comes back from a loss while its partner in
-   the other layer of its lip is missing. A lost marker whose partner (corner pair, column
-   pair) is found next to an unclaimed blob takes that blob, the two ordered as the contour
-   orders them; one merged into its partner's blob is fitted out of it
-   (:func:`fit_overlapping_pair`).
+   overlaps where a lost marker should be, comes back from a loss while its partner in
+   the other layer of its lip is missing, or is one of a row that may sit on the next row's
+   stickers (its own show one layer back, that row lost). A lost marker whose partner
+   (corner pair, column pair) is found next to an unclaimed blob takes that blob, the two
+   ordered as the contour orders them; one merged into its partner's blob is fitted out of
+   it (:func:`fit_overlapping_pair`).
 6. **Shapes**: a sticker seen whole and apart updates its ellipse; in every frame where the
    two of a pair overlap, both are fitted to their union.
 
@@ -302,6 +303,7 @@ class _Tracker:
         if clean is None:
             ok &= ~_alone_in_its_column(ok, seen)
             ok &= ~self._over_a_lost_one(est, pred, ok)
+            ok &= ~self._shifted_a_row(est, ok, blobs)
         if clean is None and not ok.all():
             est, area, peak, ok = self._complete_pairs(frame, blobs, pred, est, area, peak,
                                                        ok)
@@ -352,6 +354,49 @@ class _Tracker:
         d = np.linalg.norm(est[:, None] - pred[None], axis=-1)  # found j to lost k
         over = (d < OVERLAP_FRACTION * (semi[:, None] + semi[None])) & ok[:, None] & ~ok[None]
         return over.any(axis=1)
+
+    def _shifted_a_row(self, est: np.ndarray, ok: np.ndarray, blobs: Blobs) -> np.ndarray:
+        """(16,) bool: found markers of a row that may have taken the next row's stickers.
+
+        Rows, top to bottom in each of the three columns: outer upper, inner upper, inner
+        lower, outer lower. Where a found marker's neighbour in the next row is lost, it
+        may sit on that neighbour's sticker (a lip moving more than half its thickness in a
+        frame against its prediction: a jaw snapping shut, fast speech with blur): then its
+        own sticker shows one layer back (the two's offset when last seen both), unclaimed
+        or merged into the blob of the row beyond. Where that holds in two columns or all
+        three, those markers are reported lost."""
+        drop = np.zeros(N_MARKERS, dtype=bool)
+        c, areas = blobs.centres, blobs.areas
+        if len(c) == 0 or ok[_ROWS].all() or not ok[_ROWS].any():
+            return drop
+        found = np.where(ok[:, None], est, np.nan)
+        d = np.nan_to_num(np.hypot(c[:, None, 0] - found[None, :, 0],
+                                   c[:, None, 1] - found[None, :, 1]), nan=np.inf)
+        owner = np.where(d.min(axis=1) < 1.5 * self.radius, d.argmin(axis=1), -1)  # (N,)
+        for row in range(4):
+            for step in (1, -1):
+                if not 0 <= row + step < 4:
+                    continue
+                suspects = []
+                for column in _COLUMNS:
+                    mine, theirs = column[row], column[row + step]
+                    beyond = column[row - step] if 0 <= row - step < 4 else -1
+                    if not ok[mine] or ok[theirs]:
+                        continue
+                    offset = self.anchor[theirs][theirs] - self.anchor[theirs][mine]
+                    if not np.isfinite(offset).all():
+                        continue
+                    back = est[mine] - offset  # its own sticker, if it took theirs
+                    gap = np.hypot(c[:, 0] - back[0], c[:, 1] - back[1])
+                    j = int(np.argmin(gap))
+                    if gap[j] > max(1.5 * self.radius, 0.3 * np.hypot(*offset)):
+                        continue
+                    if owner[j] == -1 or (owner[j] == beyond and beyond >= 0 and areas[j]
+                                          >= MERGED_AREA * self.ref_area[beyond]):
+                        suspects.append(mine)
+                if len(suspects) >= 2:
+                    drop[suspects] = True
+        return drop
 
     def _complete_pairs(self, frame, blobs: Blobs, pred, est, area, peak, ok):
         """Give a lost marker the unclaimed sticker beside its found partner (the outer and
@@ -510,6 +555,8 @@ _PAIRS = [(0, 8, 0), (12, 4, 0), (1, 9, 1), (2, 10, 1), (3, 11, 1), (9, 15, 1), 
 # The pairs within one lip: its outer and inner marker of a corner or a column (the others
 # are the two lips' inner markers of a column).
 _LAYER_PAIRS = [(a, b) for a, b, _ in _PAIRS if (a < 8) != (b < 8)]
+_COLUMNS = [(1, 9, 15, 7), (2, 10, 14, 6), (3, 11, 13, 5)]  # top to bottom
+_ROWS = np.array(_COLUMNS).T.ravel()  # the 12 markers in them
 _UPPER = np.array([1, 2, 3, 9, 10, 11])
 _LOWER = np.array([5, 6, 7, 13, 14, 15])
 _INNER_UPPER, _INNER_LOWER = np.array([9, 10, 11]), np.array([15, 14, 13])  # column pairs

@@ -94,6 +94,46 @@ def test_a_found_sticker_over_a_lost_ones_place_is_not_trusted():
     assert not tr._Tracker._over_a_lost_one(tracker, est, pred, ok).any()
 
 
+def test_a_row_on_the_next_rows_stickers_is_not_trusted():
+    """A lower lip snapping up by more than half its thickness against its prediction: its
+    inner markers land on its outer stickers, its outer ones are lost. Their own stickers
+    then show one layer up (unclaimed, or merged into the upper lip's blobs): in two columns
+    or three, those inner markers are reported lost. An outer row lost under a finger, the
+    inner row in place, is not."""
+    from types import SimpleNamespace
+
+    truth = mouth_motion(1, seed=3)[0]
+    tracker = SimpleNamespace(radius=6.0, ref_area=np.full(16, np.pi * 36.0),
+                              anchor=np.broadcast_to(truth, (16, 16, 2)).copy())
+    inner, outer = [15, 14, 13], [7, 6, 5]
+    est = truth.copy()
+    est[inner] = truth[outer]  # on the outer stickers
+    ok = np.ones(16, dtype=bool)
+    ok[outer] = False
+    blobs = st.Blobs(centres=np.vstack([truth[[9, 10, 11]], truth[inner], truth[outer],
+                                        truth[[0, 1, 2, 3, 4, 8, 12]]]),
+                     areas=np.full(16, np.pi * 36.0))
+    shifted = tr._Tracker._shifted_a_row(tracker, est, ok, blobs)
+    assert list(np.flatnonzero(shifted)) == sorted(inner)
+    # lips closed: the inner lower stickers merged into the inner upper ones' blobs
+    closed = truth.copy()
+    closed[inner] = truth[[9, 10, 11]] + [0.0, 9.0]
+    closed[outer] = closed[inner] + (truth[outer] - truth[inner])
+    merged = st.Blobs(centres=np.vstack([(truth[[9, 10, 11]] + closed[inner]) / 2,
+                                         closed[outer], truth[[0, 1, 2, 3, 4, 8, 12]]]),
+                      areas=np.r_[np.full(3, 2.2 * np.pi * 36.0), np.full(10, np.pi * 36.0)])
+    tracker.anchor = np.broadcast_to(closed, (16, 16, 2)).copy()
+    est = closed.copy()
+    est[[9, 10, 11]] = merged.centres[:3]
+    est[inner] = closed[outer]
+    assert list(np.flatnonzero(tr._Tracker._shifted_a_row(tracker, est, ok, merged))) \
+        == sorted(inner)
+    # the outer row under a finger: the inner row is where its stickers are
+    est = truth.copy()
+    hidden = st.Blobs(centres=np.delete(truth, outer, axis=0), areas=np.full(13, np.pi * 36.0))
+    assert not tr._Tracker._shifted_a_row(tracker, est, ok, hidden).any()
+
+
 def test_the_shape_model_follows_a_jaw_that_one_affine_map_cannot():
     """The mouth's shape model, learned from full views in which the jaw opens (lower outer
     lip down by s, lower inner lip by 1.6 s: no affine map of the mouth does that), is fitted
