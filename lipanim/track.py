@@ -702,7 +702,7 @@ def _split_merged_pairs(frame: np.ndarray, blobs: Blobs, cfg: TrackConfig) -> Bl
     weights = colour_weights(cfg.marker_colour)
     _, _, _, moments, _ = refine_centres(frame, centres, circle_shapes(np.sqrt(areas / np.pi)),
                                          weights=weights, reach=1.5)
-    split = {}  # blob index: (its two stickers' centres (2, 2) px, their distance / radius)
+    fitted = {}  # blob index: (its two stickers' centres (2, 2) px, their distance / radius)
     for j, m in enumerate(moments):
         value, vector = np.linalg.eigh(m)
         if value[1] < 2.0 * value[0]:
@@ -714,12 +714,12 @@ def _split_merged_pairs(frame: np.ndarray, blobs: Blobs, cfg: TrackConfig) -> Bl
                                                  weights=weights)
         distance = np.linalg.norm(pair[1] - pair[0]) / radius
         if residual < 0.3 and distance >= 1.0:
-            split[j] = (pair, distance)
-    if len(split) < missing:
+            fitted[j] = (pair, distance)
+    if len(fitted) < missing:
         return None
-    doubles = sorted(split, key=lambda j: -split[j][1])[:missing]
+    doubles = sorted(fitted, key=lambda j: -fitted[j][1])[:missing]
     single = np.setdiff1d(np.arange(len(areas)), doubles)
-    split = Blobs(centres=np.vstack([centres[single], *(split[j][0] for j in doubles)]),
+    split = Blobs(centres=np.vstack([centres[single], *(fitted[j][0] for j in doubles)]),
                   areas=np.r_[areas[single], np.repeat(areas[doubles] / 2.0, 2)])
     labels = np.argsort(label_markers(split.centres))[len(single):].reshape(-1, 2)
     touching = {tuple(sorted(p[:2])) for p in _PAIRS}
