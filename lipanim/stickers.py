@@ -34,6 +34,16 @@ class Blobs:
 # Colour
 
 
+def compiled_already() -> bool:
+    """Whether numba's cache on disk holds the compiled kernels (else their first use in a
+    process compiles them, ~6 s once per install). True where it cannot be told (numba's
+    cache internals differ)."""
+    try:
+        return bool(_refine._cache._cache_file._load_index())
+    except Exception:  # noqa: BLE001 — only a log line depends on it
+        return True
+
+
 def colour_weights(colour: str) -> np.ndarray:
     """(3,) float32: RGB projection whose value grows linearly with the sticker's coverage.
 

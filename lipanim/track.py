@@ -53,6 +53,7 @@ predicts lost markers).
 """
 
 import itertools
+import logging
 from collections import deque
 from collections.abc import Callable, Iterable
 
@@ -82,6 +83,7 @@ STILL_RADII = 4.0  # the labelled frame's stickers moved under this × their rad
 MERGED_AREA = 1.5  # a blob of this times a sticker's usual area is two stickers merged
 BACKWARD_AFTER = 60  # frames tracked forward before the ones before the first good frame
 DEFAULTS = TrackConfig()
+log = logging.getLogger("lipanim")
 
 
 class TrackingError(ValueError):
@@ -892,9 +894,11 @@ def summary_text(points: np.ndarray, confidence: np.ndarray) -> str:
 
 def track_video(path, config: TrackConfig = DEFAULTS, *, progress: bool = False) -> Tracks:
     """Track the markers of the video at ``path`` (InputError naming the file if it cannot)."""
-    from lipanim import video
+    from lipanim import stickers, video
 
     info = video.probe(path)
+    if not stickers.compiled_already():
+        log.info("compiling the tracking kernels (once per install, ~6 s)")
     with progress_bar(progress and info.frames > 300, info.frames, "tracking") as advance:
         try:
             points, confidence = track(video.read_frames(path), config=config,

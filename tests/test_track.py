@@ -390,6 +390,26 @@ def test_track_and_eval_commands(run, scene, tmp_path):
     assert "identity swaps 0" in text and "outer_0" in text
 
 
+def test_track_says_when_it_compiles_its_kernels(scene, tmp_path):
+    """The first `lipanim track` after an install compiles the kernels (~6 s, no frame
+    tracked yet): it says so; the next one finds them compiled and does not."""
+    import os
+    import subprocess
+    import sys
+
+    truth, visible = scene
+    video = _write_video(tmp_path / "v.mp4", render(truth[:20], visible[:20], noise=2.0))
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "kernels"))  # an empty cache
+    said = []
+    for _ in range(2):
+        result = subprocess.run([sys.executable, "-m", "lipanim", "track", str(video), "-o",
+                                 str(tmp_path / "t.json")], env=env, capture_output=True,
+                                text=True, timeout=300)
+        assert result.returncode == 0, result.stderr
+        said.append("compiling the tracking kernels" in result.stderr)
+    assert said == [True, False]
+
+
 def _bad(run, tmp_path, video, *extra):
     out = tmp_path / "out.json"
     result = run("track", video, "-o", out, *extra)
