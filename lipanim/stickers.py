@@ -519,28 +519,22 @@ def _pair_pixels(frame, x0, y0, x1, y1, weights, theta):
 
 
 @numba.njit(cache=True, nogil=True)
-def _union(px, py, theta, grow=0.0):
-    """(N,): the larger of the two ellipses' (``theta`` (10,): two :func:`_ellipse_parameters`)
-    soft coverages of the pixels at ``px``, ``py`` (N,) px, both grown by ``grow`` px:
-    clip(½ + grow − the first-order distance outside, 0, 1)."""
-    out = np.zeros(len(px))
-    for n in range(len(px)):
-        a = _outside(px[n], py[n], theta[0], theta[1], theta[2], theta[3], 0.0, theta[4])
-        b = _outside(px[n], py[n], theta[5], theta[6], theta[7], theta[8], 0.0, theta[9])
-        out[n] = min(max(0.5 + grow - min(a, b), 0.0), 1.0)
-    return out
-
-
-@numba.njit(cache=True, nogil=True)
-def _coverage(px, py, theta, first):
-    """(N,): the soft coverage clip(½ − distance outside, 0, 1) of the pixels at ``px``,
-    ``py`` (N,) px by the ellipse of ``theta[first:first + 5]``."""
+def _coverage(px, py, theta, first, grow=0.0):
+    """(N,): the soft coverage clip(½ + grow − distance outside, 0, 1) of the pixels at
+    ``px``, ``py`` (N,) px by the ellipse of ``theta[first:first + 5]`` grown by ``grow`` px."""
     out = np.zeros(len(px))
     for n in range(len(px)):
         d = _outside(px[n], py[n], theta[first], theta[first + 1], theta[first + 2],
                      theta[first + 3], 0.0, theta[first + 4])
-        out[n] = min(max(0.5 - d, 0.0), 1.0)
+        out[n] = min(max(0.5 + grow - d, 0.0), 1.0)
     return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _union(px, py, theta, grow=0.0):
+    """(N,): the larger of the two ellipses' (``theta`` (10,): two :func:`_ellipse_parameters`)
+    soft coverages (:func:`_coverage`) of the pixels at ``px``, ``py`` (N,) px."""
+    return np.maximum(_coverage(px, py, theta, 0, grow), _coverage(px, py, theta, 5, grow))
 
 
 @numba.njit(cache=True, nogil=True)
@@ -553,7 +547,7 @@ def _fit_union(px, py, observed, theta, iterations):
     for p in range(10):
         steps[p] = 0.05 if p % 5 < 2 else abs(theta[p]) * 1e-3 + 1e-6
     own = (_coverage(px, py, theta, 0), _coverage(px, py, theta, 5))
-    model = np.maximum(own[0], own[1])
+    model = np.maximum(own[0], own[1])  # = _union, its two halves kept for the Jacobian
     error = ((model - observed) ** 2).sum()
     damping = 1e-3
     jacobian = np.zeros((10, len(px)))
