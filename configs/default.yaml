@@ -42,6 +42,16 @@ animate:  # `lipanim animate`: keyframes, output rate, camera (SPEC §1 steps 2�
   depth: prior  # depth of lifted markers: prior (a linear lip-motion model fitted to each frame) or camera (each marker keeps its rest depth)
   prior_noise: 0.0005  # depth prior: tracking noise at the face (m) against the model's spread
 
+stream:  # Live mode (`lipanim stream send / receive`, SPEC §7); keys/s and frames/s are the
+    animate section's key_rate and fps.
+  host: 127.0.0.1  # address the receiver binds and the sender connects to
+  port: 7460  # TCP port (the receiver takes any free one for 0)
+  slack: 0.05  # receiver: waiting for a key beyond one key interval before extrapolating (s, >= 0)
+  max_extrapolation: 0.25  # receiver: longest a marker is extrapolated with its last velocity before it is held (s, >= 0)
+  hello_timeout: 5.0  # receiver: a connection that sends no hello within this is closed (s)
+  idle_timeout: 10.0  # receiver: a connection silent this long is closed (s)
+  token: ''  # shared secret: the receiver refuses a hello without it (empty: none)
+
 render:  # Preview rendering (`lipanim render`): offscreen GL, H.264 MP4.
   width: 640  # width of each panel (px, even)
   height: 480  # height of each panel (px, even)

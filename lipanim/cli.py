@@ -365,6 +365,82 @@ def regress_command(config, sessions_dir, thresholds_path, out_dir):
         raise click.exceptions.Exit(1)
 
 
+@cli.group("stream")
+def stream_group():
+    """Live mode (SPEC §7): a sender tracks and sends keys over TCP, a receiver animates.
+
+    Start the receiver first: `lipanim stream receive --out live.usd`, then
+    `lipanim stream send video.mp4`.
+    """
+
+
+def stream_options(f):
+    """--host, --port and --token, for both ends."""
+    f = click.option("--token", envvar="LIPANIM_STREAM_TOKEN",
+                     help="Shared secret (default: stream.token; env LIPANIM_STREAM_TOKEN).")(f)
+    f = click.option("--port", type=int, help="TCP port (default: stream.port).")(f)
+    f = click.option("--host", help="Receiver's address (default: stream.host, 127.0.0.1).")(f)
+    return f
+
+
+@command(stream_group, "send")
+@click.argument("source", metavar="SOURCE")
+@stream_options
+@click.option("--model", "mesh_path", type=click.Path(dir_okay=False),
+              help="Face mesh the markers are lifted onto (default: the bundled template).")
+@model_options
+@click.option("--camera", "camera_path", type=click.Path(dir_okay=False),
+              help="camera.json with the intrinsics (default: image size + animate.fov_deg).")
+@click.option("--key-rate", type=float, help="Keys/s (default: animate.key_rate, 8).")
+@click.option("--fast", is_flag=True,
+              help="Send a video file as fast as it is tracked, not at its frame rate.")
+@click.option("--keys-out", type=click.Path(dir_okay=False),
+              help="Also write the keys sent as keys.json.")
+def stream_send_command(config, source, host, port, token, mesh_path, markers_path,
+                        model_units, camera_path, key_rate, fast, keys_out):
+    """Track SOURCE (a video file, or a camera's index) and send keys to a receiver."""
+    from dataclasses import replace
+
+    from lipanim.rigging import resolve_model
+    from lipanim.stream import send
+
+    config = replace(config, animate=override(config.animate, key_rate=key_rate),
+                     stream=override(config.stream, host=host, port=port, token=token))
+    model = resolve_model(config, mesh_path, markers_path, model_units)
+    send(source, model, config, host=config.stream.host, port=config.stream.port,
+         camera_path=camera_path, realtime=not fast, keys_out=keys_out,
+         token=config.stream.token)
+
+
+@command(stream_group, "receive")
+@stream_options
+@click.option("--model", "mesh_path", type=click.Path(dir_okay=False),
+              help="Face mesh to deform (default: model.path, else the bundled template).")
+@model_options
+@click.option("--out", "outputs", multiple=True, required=True,
+              type=click.Path(dir_okay=False),
+              help="Point cache written when a sender ends (.usd/.usda/.usdc, .glb, .npz); "
+                   "may be given more than once; the n-th sender's gets -n before the suffix.")
+@click.option("--fps", type=float, help="Output frame rate (default: animate.fps).")
+@click.option("--once", is_flag=True, help="Stop after the first sender.")
+@click.option("--rig", "rig_path", type=click.Path(dir_okay=False),
+              help="Rig cache to reuse or write (see lipanim bind).")
+def stream_receive_command(config, host, port, token, mesh_path, markers_path, model_units,
+                           outputs, fps, once, rig_path):
+    """Listen for senders; interpolate, deform and write each one's point caches."""
+    from dataclasses import replace
+
+    from lipanim.rigging import resolve_model, rig_for
+    from lipanim.stream import receive
+
+    config = replace(config, animate=override(config.animate, fps=fps),
+                     stream=override(config.stream, host=host, port=port, token=token))
+    model = resolve_model(config, mesh_path, markers_path, model_units)
+    rig = rig_for(model, config, cache=Path(rig_path) if rig_path else None)
+    receive(model, config, list(outputs), host=config.stream.host, port=config.stream.port,
+            once=once, rig=rig)
+
+
 @command(cli, "config")
 @click.option("--defaults", is_flag=True, help="Print the built-in defaults, ignoring --config.")
 def config_command(config, defaults):

@@ -134,6 +134,27 @@ class AnimateConfig:
 
 
 @dataclass(frozen=True)
+class StreamConfig:
+    """Live mode (`lipanim stream send / receive`, SPEC §7); keys/s and frames/s are the
+    animate section's key_rate and fps."""
+
+    host: str = _setting("127.0.0.1", "address the receiver binds and the sender connects to")
+    port: int = _setting(7460, "TCP port (the receiver takes any free one for 0)", above=-1)
+    slack: float = _setting(
+        0.05, "receiver: waiting for a key beyond one key interval before extrapolating "
+        "(s, >= 0)")
+    max_extrapolation: float = _setting(
+        0.25, "receiver: longest a marker is extrapolated with its last velocity before it "
+        "is held (s, >= 0)")
+    hello_timeout: float = _setting(
+        5.0, "receiver: a connection that sends no hello within this is closed (s)", above=0)
+    idle_timeout: float = _setting(
+        10.0, "receiver: a connection silent this long is closed (s)", above=0)
+    token: str = _setting("", "shared secret: the receiver refuses a hello without it "
+                              "(empty: none)")
+
+
+@dataclass(frozen=True)
 class RenderConfig:
     """Preview rendering (`lipanim render`): offscreen GL, H.264 MP4."""
 
@@ -218,6 +239,7 @@ class Config:
     model: ModelConfig = field(default_factory=ModelConfig)
     deform: DeformConfig = field(default_factory=DeformConfig)
     animate: AnimateConfig = field(default_factory=AnimateConfig)
+    stream: StreamConfig = field(default_factory=StreamConfig)
     render: RenderConfig = field(default_factory=RenderConfig)
     synth: SynthConfig = field(default_factory=SynthConfig)
 

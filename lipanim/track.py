@@ -55,7 +55,7 @@ predicts lost markers).
 import itertools
 import logging
 from collections import deque
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 
 import cv2
 import numpy as np
@@ -811,16 +811,8 @@ def track(
     counted = _counting(iterator, on_frame)
     buffered, start, blobs = _first_good(counted, cfg)
     first = buffered[start]
-    weights = colour_weights(cfg.marker_colour)
-    order = label_markers(blobs.centres)
-    discs = circle_shapes(np.sqrt(blobs.areas[order] / np.pi))
-    centres, areas, peaks, shapes, shared = refine_centres(
-        first, blobs.centres[order], discs, weights=weights, reach=1.5)
-    shapes = np.where((shared <= 0)[:, None, None], shapes, discs)
-    centres, areas, peaks, _, _ = refine_centres(first, centres, shapes, weights=weights,
-                                                 reach=1.5)
-
-    initial = (centres, areas, peaks, shapes)
+    initial = _labelled(first, blobs, cfg)
+    centres = initial[0]
     forward = _Tracker(first.shape, *initial, cfg)
     after, before = [], None
     for frame in itertools.chain(buffered[start + 1:], counted):
@@ -838,6 +830,41 @@ def track(
     if cfg.smooth > 1:
         points = smooth(points, cfg.smooth)
     return points, confidence
+
+
+def track_live(
+    frames: Iterable[np.ndarray], *, config: TrackConfig = DEFAULTS,
+) -> Iterator[tuple[int, np.ndarray, np.ndarray]]:
+    """Track forward only, a frame at a time as ``frames`` arrive (a camera, `stream send`).
+
+    Yields (frame index, points (16, 2) float64 px NaN where lost, confidence (16,)) from
+    the first good frame on (it waits for one, as :func:`track` does; the frames before it
+    are dropped, being past). Raises TrackingError as :func:`track` does.
+    """
+    iterator = iter(frames)
+    buffered, start, blobs = _first_good(iterator, config)
+    first = buffered[start]
+    initial = _labelled(first, blobs, config)
+    yield start, initial[0], np.ones(N_MARKERS)
+    tracker = _Tracker(first.shape, *initial, config)
+    for index, frame in enumerate(itertools.chain(buffered[start + 1:], iterator), start + 1):
+        if frame.shape != first.shape:
+            raise TrackingError(f"frame {index} is {frame.shape}, the first {first.shape}")
+        yield index, *tracker.step(frame)
+
+
+def _labelled(first: np.ndarray, blobs: Blobs, cfg: TrackConfig) -> tuple:
+    """The first good frame's markers in SPEC order, refined: centres (16, 2) px, areas,
+    peaks and shapes, the tracker's starting state."""
+    weights = colour_weights(cfg.marker_colour)
+    order = label_markers(blobs.centres)
+    discs = circle_shapes(np.sqrt(blobs.areas[order] / np.pi))
+    centres, areas, peaks, shapes, shared = refine_centres(
+        first, blobs.centres[order], discs, weights=weights, reach=1.5)
+    shapes = np.where((shared <= 0)[:, None, None], shapes, discs)
+    centres, areas, peaks, _, _ = refine_centres(first, centres, shapes, weights=weights,
+                                                 reach=1.5)
+    return centres, areas, peaks, shapes
 
 
 def _backward(frames: list, start: tuple, history: deque, cfg: TrackConfig) -> list:

@@ -1,0 +1,586 @@
+"""Live mode (SPEC §7): the paper's sender and receiver over TCP.
+
+The sender tracks the markers a frame at a time, lifts them to 3D on the face model and
+sends keys (every 1/key_rate s, with 3D velocities); the receiver interpolates them with the
+homotopy, one key interval behind so it can, extrapolates with the last velocity when a key
+is late, and deforms the face (point caches written when the sender says bye or vanishes).
+
+The logic is pure, with clocks passed in: :class:`KeySampler` (lifted frames → keys) on the
+sender's side, :class:`LiveSession` (messages → output frames, on time) on the receiver's.
+Only :func:`send` and :func:`receive`, at the bottom, touch sockets.
+"""
+
+import hmac
+import itertools
+import logging
+import math
+import select
+import socket
+import time
+from bisect import bisect_right
+from collections import Counter, deque
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from lipanim import interp, protocol
+from lipanim.config import Config
+from lipanim.errors import InputError, in_file
+from lipanim.markers import N_MARKERS
+
+log = logging.getLogger("lipanim")
+
+TIME_EPS = 1e-9  # s
+MAX_KEY_GAP = 2.0  # s: a key later than this after the one before is dropped
+LOGGED_DROPS = 10  # messages dropped per connection that are logged one by one
+
+
+# --- sender: lifted frames → keys ---------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class LiveKey:
+    """A key as sent: time ``t`` s, ``points`` (16, 3) m (NaN: no estimate), ``velocities``
+    (16, 3) m/s, ``valid`` (16,) bool (tracked in that frame)."""
+
+    t: float
+    points: np.ndarray
+    velocities: np.ndarray
+    valid: np.ndarray
+
+
+class KeySampler:
+    """Keys every 1/``key_rate`` s from lifted frames arriving in order, as `animate` samples
+    them: the frame nearest to t0 + k / key_rate (t0 the first frame's time), its velocity
+    the slope of a degree-``order`` polynomial fitted to the frames within ±``half_window``
+    s (``interp.dense_velocities``). So a key leaves ``half_window`` after its time. Where
+    too few frames hold a marker, its velocity is the slope from the key before, else zero.
+    """
+
+    def __init__(self, key_rate: float, fps: float, *, half_window: float = 0.1,
+                 order: int = 2):
+        self.key_rate, self.fps = key_rate, fps
+        self.half_window, self.order = half_window, order
+        keep = math.ceil((2 * half_window + 2 / key_rate) * fps) + 4
+        self._frames = deque(maxlen=keep)  # (t, points (16, 3), valid (16,))
+        self._waiting = deque()  # frames chosen as keys, waiting for their velocity window
+        self._t0 = None
+        self._next = 0
+        self._last = None  # the last key made
+
+    def push(self, t: float, points: np.ndarray, valid: np.ndarray) -> list[LiveKey]:
+        """Add the frame at ``t`` s: its lifted ``points`` (16, 3) m, NaN where unknown, and
+        ``valid`` (16,); returns the keys whose velocity window is now complete."""
+        frame = (float(t), np.array(points, dtype=np.float64), np.array(valid, dtype=bool))
+        self._frames.append(frame)
+        if self._t0 is None:
+            self._t0 = frame[0]
+        half_frame = 0.5 / self.fps
+        if frame[0] >= self._ideal(self._next) - half_frame - TIME_EPS:
+            self._waiting.append(frame)
+            while self._ideal(self._next) - half_frame <= frame[0] + TIME_EPS:
+                self._next += 1
+        ready = []
+        while self._waiting and frame[0] >= self._waiting[0][0] + self.half_window - TIME_EPS:
+            ready.append(self._key(self._waiting.popleft()))
+        return ready
+
+    def finish(self) -> list[LiveKey]:
+        """The keys still waiting, with the frames there are, and the last frame as a key
+        (as `animate` ends on it)."""
+        if self._frames:
+            last = self._frames[-1]
+            made = (self._waiting[-1][0] if self._waiting
+                    else self._last.t if self._last is not None else -math.inf)
+            if last[0] > made + TIME_EPS:
+                self._waiting.append(last)
+        return [self._key(self._waiting.popleft()) for _ in range(len(self._waiting))]
+
+    def _ideal(self, k: int) -> float:
+        return self._t0 + k / self.key_rate
+
+    def _key(self, frame) -> LiveKey:
+        t, points, valid = frame
+        times = np.array([f[0] for f in self._frames])
+        dense = np.stack([f[1] for f in self._frames])
+        v = interp.dense_velocities(times, dense, np.array([t]), half_window=self.half_window,
+                                    order=self.order)[0]
+        if self._last is not None:
+            slope = (points - self._last.points) / (t - self._last.t)
+            v = np.where(np.isnan(v), slope, v)
+        v = np.where(np.isfinite(points) & np.isnan(v), 0.0, v)
+        self._last = LiveKey(t, points, v, valid & np.isfinite(points).all(axis=1))
+        return self._last
+
+
+def held(points: np.ndarray, velocities: np.ndarray, before: np.ndarray):
+    """A key's (16, 3) points and velocities with each unknown (NaN) marker held where it
+    was, at ``before`` (16, 3) m, with zero velocity: how the receiver plays it."""
+    unknown = ~np.isfinite(points).all(axis=1)
+    return (np.where(unknown[:, None], before, points),
+            np.where(unknown[:, None], 0.0, velocities))
+
+
+# --- receiver: messages → output frames ---------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class PlaybackSettings:
+    """The receiver's settings: output ``fps``, the homotopy's ``blend_n`` and ``mode``,
+    ``slack`` s waited beyond a key interval, ``max_extrapolation`` s, the timeouts (s) and
+    the shared ``token`` ('' = none)."""
+
+    fps: float = 30.0
+    blend_n: float = 0.0
+    mode: str = "paper"
+    slack: float = 0.05
+    max_extrapolation: float = 0.25
+    hello_timeout: float = 5.0
+    idle_timeout: float = 10.0
+    token: str = ""
+
+
+def playback_settings(config: Config) -> PlaybackSettings:
+    s = config.stream
+    return PlaybackSettings(fps=config.animate.fps, blend_n=config.interp.blend_n,
+                            mode=config.interp.mode, slack=s.slack,
+                            max_extrapolation=s.max_extrapolation,
+                            hello_timeout=s.hello_timeout, idle_timeout=s.idle_timeout,
+                            token=s.token)
+
+
+class LiveSession:
+    """One sender's connection at the receiver; every method takes ``now`` (s, a monotonic
+    clock) instead of reading one.
+
+    :meth:`handle` each message (or the ValueError of an unreadable one); :meth:`advance`
+    makes the output frames that are due: frame i, at t0 + i / fps (t0 the first key's
+    time), is made by the homotopy once a key at or after it has arrived, or by
+    extrapolating the last key (its velocity, for at most ``max_extrapolation`` s, then
+    held) once the wall clock passes its deadline: the first key's arrival + (t − t0) + one
+    key interval + ``slack``. ``closing`` says why the connection must be closed (else
+    None), ``ended`` that the sender said bye. ``times`` (N,), ``markers`` (N, 16, 3) m and
+    ``extrapolated`` (N,) are the frames made so far.
+    """
+
+    def __init__(self, rest_markers: np.ndarray, settings: PlaybackSettings, *, now: float):
+        self.rest_markers = np.asarray(rest_markers, dtype=np.float64)
+        self.settings = settings
+        self.hello: protocol.Hello | None = None
+        self.keys: list[protocol.Key] = []
+        self.closing: str | None = None
+        self.ended = False
+        self.dropped = Counter()
+        self._times, self._markers, self._extrapolated, self._made = [], [], [], []
+        self._key_t: list[float] = []
+        self._frame = None
+        self._anchor = None
+        self._opened = self._heard = now
+
+    # messages
+
+    def handle(self, message, now: float) -> None:
+        """Take one decoded message (dict) or the ValueError of an unreadable one."""
+        self._heard = now
+        if isinstance(message, ValueError):
+            return self._drop(f"unreadable message: {message}")
+        kind = message["type"]
+        if self.hello is None:
+            if kind != "hello":
+                self.closing = f"the first message must be a hello, got {kind!r}"
+                return
+            try:
+                hello = protocol.parse_hello(message)
+            except ValueError as e:
+                self.closing = f"bad hello: {e}"
+                return
+            if self.settings.token and not hmac.compare_digest(
+                    (hello.token or "").encode(), self.settings.token.encode()):
+                self.closing = "wrong or missing token"
+                return
+            self.hello = hello
+            return
+        if kind == "key":
+            try:
+                key = protocol.parse_key(message)
+            except ValueError as e:
+                return self._drop(f"bad key: {e}")
+            reason = self._add(key, now)
+            if reason:
+                self._drop(f"key {key.seq} dropped: {reason}")
+        elif kind == "bye":
+            self.ended = True
+        elif kind == "hello":
+            self._drop("a second hello")
+        else:
+            self._drop(f"unknown message type {kind!r}")
+
+    def _add(self, key: protocol.Key, now: float) -> str | None:
+        if self.keys:
+            last = self.keys[-1]
+            if key.seq <= last.seq:
+                return f"out of order (after key {last.seq})"
+            if key.t <= last.t + TIME_EPS:
+                return f"t {key.t:.6g} s is not after the last key's {last.t:.6g} s"
+            if key.t > last.t + max(MAX_KEY_GAP, 2 / self.hello.key_rate):
+                return f"t {key.t:.6g} s jumps more than {MAX_KEY_GAP:g} s past the last key"
+        before = self.keys[-1].points if self.keys else self.rest_markers
+        points, velocities = held(key.points, key.velocities, before)
+        self.keys.append(replace(key, points=points, velocities=velocities))
+        self._key_t.append(key.t)
+        if self._anchor is None:
+            self._anchor = now
+            self._frame = interp.fit_mouth_frame(points)
+        return None
+
+    def _drop(self, reason: str) -> None:
+        total = sum(self.dropped.values())
+        if total < LOGGED_DROPS:
+            log.warning("dropped: %s", reason)
+        elif total == LOGGED_DROPS:
+            log.warning("dropping more messages; the rest are counted, not logged")
+        self.dropped[reason.split(":")[0]] += 1
+
+    # timing
+
+    def timed_out(self, now: float) -> str | None:
+        """Why the connection should be closed for silence, if it should."""
+        s = self.settings
+        if self.hello is None and now - self._opened > s.hello_timeout:
+            return f"no hello within {s.hello_timeout:g} s"
+        if now - self._heard > s.idle_timeout:
+            return f"silent for {s.idle_timeout:g} s"
+        return None
+
+    def wait(self, now: float) -> float:
+        """Seconds until something is due: the next frame's deadline or a timeout."""
+        s = self.settings
+        limits = [self._heard + s.idle_timeout - now]
+        if self.hello is None:
+            limits.append(self._opened + s.hello_timeout - now)
+        if self.keys:
+            limits.append(self._deadline(self._next_time()) - now)
+        return max(min(limits), 0.0)
+
+    def _next_time(self) -> float:
+        return self.keys[0].t + len(self._times) / self.settings.fps
+
+    def _deadline(self, t: float) -> float:
+        return self._anchor + (t - self.keys[0].t) + 1 / self.hello.key_rate + self.settings.slack
+
+    # frames
+
+    def advance(self, now: float) -> int:
+        """Make the frames that are due; returns how many."""
+        made = 0
+        while self.keys:
+            t = self._next_time()
+            if t <= self.keys[-1].t + TIME_EPS:
+                markers, extrapolated = self._interpolated(t), False
+            elif now >= self._deadline(t):
+                markers, extrapolated = self._extrapolated(t), True
+            else:
+                break
+            self._times.append(t)
+            self._markers.append(markers)
+            self._extrapolated.append(extrapolated)
+            self._made.append(now)
+            made += 1
+        return made
+
+    def finish(self) -> int:
+        """Make the frames up to the last key (the sender is gone: nothing is late now)."""
+        return self.advance(-math.inf)
+
+    def _interpolated(self, t: float) -> np.ndarray:
+        if len(self.keys) == 1:
+            return self.keys[0].points.copy()
+        k = min(max(bisect_right(self._key_t, t) - 1, 0), len(self.keys) - 2)
+        a, b = self.keys[k], self.keys[k + 1]
+        s = self.settings
+        return interp.interpolate(
+            np.array([a.t, b.t]), np.stack([a.points, b.points]),
+            np.stack([a.velocities, b.velocities]), np.array([t]), n=s.blend_n, mode=s.mode,
+            frame=self._frame)[0]
+
+    def _extrapolated(self, t: float) -> np.ndarray:
+        last = self.keys[-1]
+        return last.points + last.velocities * min(t - last.t, self.settings.max_extrapolation)
+
+    def lag(self) -> np.ndarray:
+        """(N,) s each frame was made after its time on the first key's clock (its arrival
+        at t0); NaN for frames made after the sender had gone."""
+        if not self.keys:
+            return np.zeros(0)
+        made = np.array(self._made, dtype=np.float64)
+        made[~np.isfinite(made)] = np.nan
+        return made - (self._anchor + self.times - self.keys[0].t)
+
+    @property
+    def times(self) -> np.ndarray:
+        return np.array(self._times)
+
+    @property
+    def markers(self) -> np.ndarray:
+        return np.array(self._markers).reshape(-1, N_MARKERS, 3)
+
+    @property
+    def extrapolated(self) -> np.ndarray:
+        return np.array(self._extrapolated, dtype=bool)
+
+
+# --- socket edges -------------------------------------------------------------------------------
+
+
+def _address(host: str, port: int) -> str:
+    return f"{host}:{port}"
+
+
+def check_port(port: int) -> None:
+    if not 0 <= port <= 65535:
+        raise InputError(f"port {port} is outside 0 … 65535")
+
+
+def send(source: str, model, config: Config, *, host: str, port: int, camera_path=None,
+         realtime: bool = True, keys_out=None, token: str = "") -> int:
+    """Track ``source`` (a video file, or a camera index for OpenCV), lift and sample keys,
+    and send them to the receiver at ``host``:``port``. Paced at the video's frame rate
+    when ``realtime`` (as a camera would be). Returns the number of keys sent.
+
+    InputError (one line) when the source cannot be read or tracked, the receiver cannot
+    be reached, or it closes the connection.
+    """
+    from lipanim import animate, lift
+    from lipanim.files import write_atomic
+    from lipanim.formats import Keys, keys_json, load_camera
+    from lipanim.track import TrackingError, track_live
+
+    check_port(port)
+    frames, fps, size, is_camera = _open_source(source)
+    camera = load_camera(camera_path) if camera_path else None
+    if camera is not None and camera.image_size != size:
+        raise in_file(camera_path, f"image size {camera.image_size} differs from the "
+                                   f"video's {size}")
+    cfg = config.animate
+    try:
+        tracked = track_live(frames, config=config.track)
+        pose, tracked = _calibrated(tracked, model.rest_markers, camera, size, cfg.fov_deg)
+    except TrackingError as e:
+        raise in_file(source, str(e)) from None
+    if cfg.depth == "prior":
+        basis, spread = animate.lip_motion_model(model.rest_markers)
+
+        def lifted(points2d):
+            return lift.lift_with_prior(points2d[None], pose, model.rest_markers, basis,
+                                        spread, noise=cfg.prior_noise)[0]
+    else:
+        def lifted(points2d):
+            return lift.lift(points2d[None], pose, model.rest_markers)[0]
+
+    sampler = KeySampler(cfg.key_rate, fps, half_window=config.interp.dense_half_window,
+                         order=config.interp.dense_order)
+    where = _address(host, port)
+    try:
+        connection = socket.create_connection((host, port), timeout=5.0)
+    except OSError as e:
+        raise InputError(f"cannot connect to the receiver at {where} "
+                         f"({e.strerror or e}); start `lipanim stream receive` first") from None
+    sent: list[LiveKey] = []
+
+    def transmit(message):
+        try:
+            connection.sendall(protocol.encode(message))
+        except OSError as e:
+            raise InputError(f"the receiver at {where} closed the connection after "
+                             f"{len(sent)} keys ({e.strerror or e})") from None
+
+    started = time.monotonic()
+    with connection:
+        connection.settimeout(10.0)
+        transmit(protocol.hello_message(cfg.key_rate, token or None))
+        log.info("sending to %s: %g keys/s from %s", where, cfg.key_rate, source)
+        try:
+            first_t = None
+            for index, points2d, _ in tracked:
+                t = index / fps
+                first_t = t if first_t is None else first_t
+                if realtime and not is_camera:  # a camera paces itself
+                    time.sleep(max(0.0, started + (t - first_t) - time.monotonic()))
+                for key in sampler.push(t, lifted(points2d), np.isfinite(points2d[:, 0])):
+                    transmit(protocol.key_message(len(sent), key.t, key.points,
+                                                  key.velocities, key.valid))
+                    sent.append(key)
+        except TrackingError as e:
+            raise in_file(source, str(e)) from None
+        for key in sampler.finish():
+            transmit(protocol.key_message(len(sent), key.t, key.points, key.velocities,
+                                          key.valid))
+            sent.append(key)
+        transmit(protocol.BYE)
+    log.info("sent %d keys in %.1f s", len(sent), time.monotonic() - started)
+    if keys_out is not None and len(sent) >= 2:
+        points, velocities, before = [], [], model.rest_markers
+        for key in sent:
+            p, v = held(key.points, key.velocities, before)
+            points.append(p)
+            velocities.append(v)
+            before = p
+        write_atomic(keys_out, keys_json(Keys(np.array([k.t for k in sent]),
+                                              np.stack(points), np.stack(velocities))))
+    return len(sent)
+
+
+def _calibrated(tracked, rest_markers, camera, size, fov_deg: float, *, search: int = 30):
+    """The camera pose, and ``tracked`` (an iterator of (index, points (16, 2), confidence))
+    to go on with. From camera.json's pose if given (a helmet camera calibrated against the
+    model once); else solvePnP on the one of the first ``search`` tracked frames the rest
+    markers fit best, as `animate` does (those frames are held back meanwhile)."""
+    from lipanim import lift
+
+    if camera is not None:
+        index, points, confidence = next(tracked)
+        pose = lift.Pose(K=camera.K, dist=camera.dist, R=camera.R, t=camera.t, rms=math.nan,
+                         frame=index)
+        log.info("camera pose from camera.json")
+        return pose, itertools.chain([(index, points, confidence)], tracked)
+    held_back = list(itertools.islice(tracked, search))
+    K = lift.intrinsics_from_fov(size, fov_deg)
+    pose = lift.calibrate(np.stack([p for _, p, _ in held_back]), rest_markers, K)
+    index = held_back[pose.frame][0]
+    pose = replace(pose, frame=index)
+    log.info("camera calibrated on frame %d: reprojection error %.3f px", index, pose.rms)
+    if pose.rms > 2.0:
+        log.warning("the mouth is not at rest in the first tracked frames (%.1f px from the "
+                    "rest markers): depths will be off; give --camera camera.json with the "
+                    "helmet camera's pose", pose.rms)
+    return pose, itertools.chain(held_back, tracked)
+
+
+def _open_source(source: str):
+    """(frames iterator of (H, W, 3) uint8 RGB, fps, (w, h) px, is a camera)."""
+    from lipanim import video
+
+    if source.isdigit() and not Path(source).exists():
+        import cv2
+
+        capture = cv2.VideoCapture(int(source))
+        if not capture.isOpened():
+            raise InputError(f"camera {source}: cannot be opened")
+        fps = capture.get(cv2.CAP_PROP_FPS) or 30.0
+        size = (int(capture.get(cv2.CAP_PROP_FRAME_WIDTH)),
+                int(capture.get(cv2.CAP_PROP_FRAME_HEIGHT)))
+        if min(size) <= 0:
+            capture.release()
+            raise InputError(f"camera {source}: reports no image size")
+
+        def frames():
+            try:
+                while True:
+                    ok, bgr = capture.read()
+                    if not ok:
+                        return
+                    yield cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+            finally:
+                capture.release()
+
+        return frames(), fps, size, True
+    info = video.probe(source)
+    return video.read_frames(source), info.fps, (info.width, info.height), False
+
+
+def receive(model, config: Config, outputs: list, *, host: str, port: int,
+            once: bool = False, rig=None, on_listening=None) -> int:
+    """Listen on ``host``:``port`` and play each sender's keys in turn; when a sender says
+    bye or vanishes, write its point caches to ``outputs`` (the n-th session's files get
+    "-n" before the suffix). Returns the number of sessions played; ``once``: stop after
+    the first. ``on_listening(port)`` is called once the socket listens.
+    """
+    from lipanim import animate, export
+    from lipanim.rigging import rig_for
+
+    check_port(port)
+    for out in outputs:
+        export.check_suffix(out)
+        if not Path(out).parent.is_dir() and str(Path(out).parent):
+            raise in_file(out, f"output folder {Path(out).parent} does not exist")
+    settings = playback_settings(config)
+    rig = rig or rig_for(model, config)
+    try:
+        server = socket.create_server((host, port))
+    except OSError as e:
+        raise InputError(f"cannot listen on {_address(host, port)} ({e.strerror or e})") from None
+    played = 0
+    with server:
+        bound = server.getsockname()[1]
+        log.info("listening on %s (stop with Ctrl-C)", _address(host, bound))
+        if on_listening is not None:
+            on_listening(bound)
+        try:
+            while True:
+                connection, peer = server.accept()
+                with connection:
+                    session = _serve(connection, _address(*peer[:2]), model, settings)
+                if len(session.times) == 0:
+                    continue
+                played += 1
+                cache = animate.point_cache(model, rig, session.times, session.markers,
+                                            config, settings.fps)
+                written = [export.write(_numbered(out, played), cache) for out in outputs]
+                log.info("wrote %s", ", ".join(str(p) for p in written))
+                if once:
+                    break
+        except KeyboardInterrupt:
+            log.info("stopped")
+    return played
+
+
+def _numbered(path, n: int) -> Path:
+    path = Path(path)
+    return path if n == 1 else path.with_name(f"{path.stem}-{n}{path.suffix}")
+
+
+def _serve(connection: socket.socket, peer: str, model, settings: PlaybackSettings):
+    """Play one connection until bye, silence, a broken stream or the peer vanishing."""
+    log.info("%s connected", peer)
+    session = LiveSession(model.rest_markers, settings, now=time.monotonic())
+    decoder = protocol.Decoder()
+    connection.setblocking(False)
+    ending = None
+    while ending is None:
+        now = time.monotonic()
+        session.advance(now)
+        ending = session.closing or session.timed_out(now) or ("bye" if session.ended else None)
+        if ending:
+            break
+        readable, _, _ = select.select([connection], [], [], min(session.wait(now), 0.5))
+        if not readable:
+            continue
+        try:
+            data = connection.recv(1 << 16)
+        except (BlockingIOError, InterruptedError):
+            continue
+        except OSError as e:
+            ending = f"the sender vanished ({e.strerror or e})"
+            break
+        if not data:
+            ending = "the sender vanished (connection closed without bye)"
+            break
+        try:
+            messages = decoder.feed(data)
+        except protocol.FramingError as e:
+            ending = f"broken stream: {e}"
+            break
+        for message in messages:
+            session.handle(message, time.monotonic())
+            if session.closing or session.ended:
+                break
+    session.finish()
+    lag = session.lag()
+    lag = lag[np.isfinite(lag)]
+    behind = (f", made a median {np.median(lag):.3f} s (max {lag.max():.3f}) behind the "
+              "first key's clock" if len(lag) else "")
+    log.info("%s: %s; %d keys, %d frames%s, %d extrapolated while a key was late; %d "
+             "messages dropped", peer, ending, len(session.keys), len(session.times), behind,
+             int(session.extrapolated.sum()), sum(session.dropped.values()))
+    return session
