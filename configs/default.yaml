@@ -42,8 +42,7 @@ animate:  # `lipanim animate`: keyframes, output rate, camera (SPEC §1 steps 2�
   depth: prior  # depth of lifted markers: prior (a linear lip-motion model fitted to each frame) or camera (each marker keeps its rest depth)
   prior_noise: 0.0005  # depth prior: tracking noise at the face (m) against the model's spread
 
-stream:  # Live mode (`lipanim stream send / receive`, SPEC §7); keys/s and frames/s are the
-    animate section's key_rate and fps.
+stream:  # Live mode (`lipanim stream`, SPEC §7); keys/s and frames/s: animate's key_rate, fps.
   host: 127.0.0.1  # address the receiver binds and the sender connects to
   port: 7460  # TCP port (the receiver takes any free one for 0)
   slack: 0.05  # receiver: waiting for a key beyond one key interval before extrapolating (s, >= 0)

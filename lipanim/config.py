@@ -135,8 +135,7 @@ class AnimateConfig:
 
 @dataclass(frozen=True)
 class StreamConfig:
-    """Live mode (`lipanim stream send / receive`, SPEC §7); keys/s and frames/s are the
-    animate section's key_rate and fps."""
+    """Live mode (`lipanim stream`, SPEC §7); keys/s and frames/s: animate's key_rate, fps."""
 
     host: str = _setting("127.0.0.1", "address the receiver binds and the sender connects to")
     port: int = _setting(7460, "TCP port (the receiver takes any free one for 0)", above=-1)

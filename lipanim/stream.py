@@ -142,7 +142,11 @@ class PlaybackSettings:
 
 
 def playback_settings(config: Config) -> PlaybackSettings:
+    """The receiver's settings from the config (InputError for a negative wait)."""
     s = config.stream
+    for name in ("slack", "max_extrapolation"):
+        if getattr(s, name) < 0:
+            raise InputError(f"stream.{name} must be >= 0, got {getattr(s, name)}")
     return PlaybackSettings(fps=config.animate.fps, blend_n=config.interp.blend_n,
                             mode=config.interp.mode, slack=s.slack,
                             max_extrapolation=s.max_extrapolation,
