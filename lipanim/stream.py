@@ -34,6 +34,7 @@ log = logging.getLogger("lipanim")
 TIME_EPS = 1e-9  # s
 MAX_KEY_GAP = 2.0  # s: a key later than this after the one before is dropped
 LOGGED_DROPS = 10  # messages dropped per connection that are logged one by one
+CLOCK_MEMORY = 5.0  # s of keys whose arrival sets the receiver's playback clock
 
 
 # --- sender: lifted frames → keys ---------------------------------------------------------------
@@ -162,8 +163,11 @@ class LiveSession:
     makes the output frames that are due: frame i, at t0 + i / fps (t0 the first key's
     time), is made by the homotopy once a key at or after it has arrived, or by
     extrapolating the last key (its velocity, for at most ``max_extrapolation`` s, then
-    held) once the wall clock passes its deadline: the first key's arrival + (t − t0) + one
-    key interval + ``slack``. ``closing`` says why the connection must be closed (else
+    held) once the wall clock passes its deadline: t + one key interval + ``slack`` on the
+    keys' clock. That clock is the latest any key of the last :data:`CLOCK_MEMORY` s
+    arrived (arrival − t): after the link stalls, playback waits that much longer, so the
+    keys after the stall are interpolated again, and it catches up once the stall is
+    forgotten. ``closing`` says why the connection must be closed (else
     None), ``ended`` that the sender said bye. ``times`` (N,), ``markers`` (N, 16, 3) m and
     ``extrapolated`` (N,) are the frames made so far.
     """
@@ -179,7 +183,8 @@ class LiveSession:
         self._times, self._markers, self._extrapolated, self._made = [], [], [], []
         self._key_t: list[float] = []
         self._frame = None
-        self._anchor = None
+        self._anchor = None  # the first key's arrival − its t
+        self._offsets = deque()  # (t, arrival − t) of the keys of the last CLOCK_MEMORY s
         self._opened = self._heard = now
 
     # messages
@@ -233,8 +238,11 @@ class LiveSession:
         points, velocities = held(key.points, key.velocities, before)
         self.keys.append(replace(key, points=points, velocities=velocities))
         self._key_t.append(key.t)
+        self._offsets.append((key.t, now - key.t))
+        while self._offsets[0][0] < key.t - CLOCK_MEMORY:
+            self._offsets.popleft()
         if self._anchor is None:
-            self._anchor = now
+            self._anchor = now - key.t
             self._frame = interp.fit_mouth_frame(points)
         return None
 
@@ -271,7 +279,8 @@ class LiveSession:
         return self.keys[0].t + len(self._times) / self.settings.fps
 
     def _deadline(self, t: float) -> float:
-        return self._anchor + (t - self.keys[0].t) + 1 / self.hello.key_rate + self.settings.slack
+        clock = max(offset for _, offset in self._offsets)
+        return clock + t + 1 / self.hello.key_rate + self.settings.slack
 
     # frames
 
@@ -281,9 +290,9 @@ class LiveSession:
         while self.keys:
             t = self._next_time()
             if t <= self.keys[-1].t + TIME_EPS:
-                markers, extrapolated = self._interpolated(t), False
+                markers, extrapolated = self._interpolate(t), False
             elif now >= self._deadline(t):
-                markers, extrapolated = self._extrapolated(t), True
+                markers, extrapolated = self._extrapolate(t), True
             else:
                 break
             self._times.append(t)
@@ -297,7 +306,7 @@ class LiveSession:
         """Make the frames up to the last key (the sender is gone: nothing is late now)."""
         return self.advance(-math.inf)
 
-    def _interpolated(self, t: float) -> np.ndarray:
+    def _interpolate(self, t: float) -> np.ndarray:
         if len(self.keys) == 1:
             return self.keys[0].points.copy()
         k = min(max(bisect_right(self._key_t, t) - 1, 0), len(self.keys) - 2)
@@ -308,7 +317,7 @@ class LiveSession:
             np.stack([a.velocities, b.velocities]), np.array([t]), n=s.blend_n, mode=s.mode,
             frame=self._frame)[0]
 
-    def _extrapolated(self, t: float) -> np.ndarray:
+    def _extrapolate(self, t: float) -> np.ndarray:
         last = self.keys[-1]
         return last.points + last.velocities * min(t - last.t, self.settings.max_extrapolation)
 
@@ -319,7 +328,7 @@ class LiveSession:
             return np.zeros(0)
         made = np.array(self._made, dtype=np.float64)
         made[~np.isfinite(made)] = np.nan
-        return made - (self._anchor + self.times - self.keys[0].t)
+        return made - (self._anchor + self.times)
 
     @property
     def times(self) -> np.ndarray:

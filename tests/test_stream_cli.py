@@ -1,0 +1,205 @@
+"""`lipanim stream send / receive` over real sockets: a sample session end to end, a
+receiver that outlives bad peers, and the sender's errors."""
+
+import dataclasses
+import json
+import os
+import socket
+import struct
+import subprocess
+import sys
+import threading
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from lipanim import interp, protocol, synth
+from lipanim.animation import load_animation
+from lipanim.config import Config
+from lipanim.rigging import resolve_model, rig_for
+from lipanim.stream import KeySampler, receive
+from lipanim.video import mp4_writer
+
+ROOT = Path(__file__).resolve().parents[1]
+CLEAN = ROOT / "data" / "sample_sessions" / "clean"
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def template():
+    model = resolve_model(Config())
+    return model, rig_for(model, Config())
+
+
+def _start_receiver(tmp_path, *args):
+    """`lipanim stream receive --port 0 ARGS` in a subprocess; returns (process, port)."""
+    process = subprocess.Popen(
+        [sys.executable, "-m", "lipanim", "stream", "receive", "--port", "0", *map(str, args)],
+        stderr=subprocess.PIPE, text=True, cwd=tmp_path)
+    lines = []
+    for line in process.stderr:
+        lines.append(line)
+        if "listening on" in line:
+            return process, int(line.split("listening on ")[1].split()[0].rsplit(":", 1)[1])
+    raise AssertionError("the receiver did not start: " + "".join(lines))
+
+
+def test_a_sample_session_streamed_live_matches_the_truth_and_the_keys_sent(run, tmp_path):
+    receiver, port = _start_receiver(tmp_path, "--once", "--out", "live.usd", "--out",
+                                     "live.npz")
+    try:
+        sent = run("stream", "send", CLEAN / "video.mp4", "--port", port, "--fast",
+                   "--camera", CLEAN / "camera.json", "--keys-out", tmp_path / "sent.json")
+        assert sent.exit_code == 0, sent.stderr
+        log = receiver.communicate(timeout=60)[1]
+    finally:
+        receiver.kill()
+    assert receiver.returncode == 0, log
+    assert "bye; 75 keys" in log and "0 extrapolated" in log and "0 messages dropped" in log
+    live = np.load(tmp_path / "live.npz")
+    # the receiver played exactly the homotopy of the keys the sender sent
+    keys = json.loads((tmp_path / "sent.json").read_text())["keys"]
+    key_t = np.array([k["t"] for k in keys])
+    expected = interp.interpolate(key_t, np.array([k["points"] for k in keys]),
+                                  np.array([k["velocities"] for k in keys]), live["times"])
+    np.testing.assert_allclose(live["markers"], expected, atol=1e-12)
+    np.testing.assert_allclose(live["times"], interp.output_times(key_t[0], key_t[-1], 30.0))
+    # against the truth: as close as `animate` gets offline (0.53 mm mean on clean)
+    truth = json.loads((CLEAN / "truth.json").read_text())["frames"]
+    frames = np.rint(live["times"] * 30).astype(int)
+    target = np.array([truth[i]["points3d"] for i in frames])
+    error_mm = 1000 * np.linalg.norm(live["markers"] - target, axis=-1)
+    assert error_mm.mean() < 0.65 and frames[0] < 30 and frames[-1] == 299
+    usd = load_animation(tmp_path / "live.usd")
+    assert usd.points.shape == (len(frames), 53349, 3)
+    np.testing.assert_allclose(usd.markers, live["markers"], atol=1e-6)
+
+
+def _connect(port):
+    return socket.create_connection(("127.0.0.1", port), timeout=10)
+
+
+def _closed_by_peer(connection) -> bool:
+    """True once the receiver has closed ``connection`` (it read what it needed)."""
+    try:
+        while connection.recv(1024):
+            pass
+    except ConnectionResetError:
+        pass
+    return True
+
+
+def test_the_receiver_outlives_bad_peers_and_plays_the_next_sender(template, tmp_path):
+    model, rig = template
+    config = dataclasses.replace(Config(), stream=dataclasses.replace(
+        Config().stream, hello_timeout=0.3, token="s3cret"))
+    listening = threading.Event()
+    ports, played = [], []
+
+    def serve():
+        played.append(receive(model, config, [tmp_path / "live.npz"], host="127.0.0.1",
+                              port=0, once=True, rig=rig,
+                              on_listening=lambda p: (ports.append(p), listening.set())))
+
+    thread = threading.Thread(target=serve, daemon=True)
+    thread.start()
+    assert listening.wait(30)
+    port = ports[0]
+    hello = protocol.encode(protocol.hello_message(8.0, "s3cret"))
+    peers = [
+        os.urandom(3000),  # noise: a length prefix out of range sooner or later
+        struct.pack(">I", protocol.MAX_MESSAGE + 1) + b"{}",  # oversized
+        struct.pack(">I", 10) + b"\xff" * 10 + protocol.encode({"type": "key"}),  # no hello
+        protocol.encode(protocol.hello_message(8.0, "wrong")),  # bad token
+        protocol.encode({**protocol.hello_message(8.0, "s3cret"), "version": 0}),
+        b"",  # silent: closed after the hello timeout
+        hello + b'\x00\x00\x00\x20{"type":"key","t":NaN,"seq":1}   ',  # NaN, then vanishes
+    ]
+    for data in peers:
+        with _connect(port) as peer:
+            peer.sendall(data)
+            if data[:len(hello)] == hello:
+                continue  # vanishes without bye
+            assert _closed_by_peer(peer)
+    assert thread.is_alive()
+    # a good sender: synthetic speech on the template's markers
+    times = np.arange(60) / 30
+    motion = synth.lip_motion(times, rest=model.rest_markers, seed=5)
+    sampler, keys = KeySampler(8.0, 30.0), []
+    for t, x in zip(times, motion, strict=True):
+        keys += sampler.push(t, x, np.ones(16, bool))
+    keys += sampler.finish()
+    with _connect(port) as peer:
+        peer.sendall(hello)
+        for i, key in enumerate(keys):
+            peer.sendall(protocol.encode(protocol.key_message(i, key.t, key.points,
+                                                              key.velocities, key.valid)))
+            peer.sendall(protocol.encode({"type": "key", "seq": i}))  # junk between keys
+        peer.sendall(protocol.encode(protocol.BYE))
+        thread.join(30)
+    assert not thread.is_alive() and played == [1]
+    live = np.load(tmp_path / "live.npz")
+    key_t = np.array([k.t for k in keys])
+    expected = interp.interpolate(key_t, np.stack([k.points for k in keys]),
+                                  np.stack([k.velocities for k in keys]), live["times"])
+    np.testing.assert_allclose(live["markers"], expected, atol=1e-12)
+    assert live["times"][-1] == pytest.approx(times[-1])
+
+
+def _one_line_error(result):
+    assert result.exit_code == 2, result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert "Traceback" not in result.stderr
+    return lines[-1]
+
+
+def test_the_sender_says_in_one_line_what_stops_it(run, tmp_path):
+    port = _free_port()  # nobody listens there
+    keys = tmp_path / "sent.json"
+    error = _one_line_error(run("stream", "send", CLEAN / "video.mp4", "--port", port,
+                                "--fast", "--keys-out", keys))
+    assert f"cannot connect to the receiver at 127.0.0.1:{port}" in error
+    assert not keys.exists()
+    text = tmp_path / "notes.mp4"
+    text.write_text("not a video")
+    assert "notes.mp4: not a readable video" in _one_line_error(
+        run("stream", "send", text, "--port", port))
+    grey = tmp_path / "grey.mp4"
+    with mp4_writer(grey, fps=30, width=64, height=48) as writer:
+        for _ in range(5):
+            writer.write(np.full((48, 64, 3), 128, np.uint8))
+    assert "grey.mp4: found 0 green blobs" in _one_line_error(
+        run("stream", "send", grey, "--port", port))
+    assert "camera 7: cannot be opened" in _one_line_error(
+        run("stream", "send", "7", "--port", port))
+    assert "port 70000" in _one_line_error(run("stream", "send", grey, "--port", 70000))
+
+
+def test_a_receiver_that_refuses_the_sender_stops_it_with_an_error(run, tmp_path):
+    receiver, port = _start_receiver(tmp_path, "--out", "live.npz", "--token", "s3cret")
+    try:
+        result = run("stream", "send", CLEAN / "video.mp4", "--port", port, "--fast")
+        error = _one_line_error(result)
+        assert f"the receiver at 127.0.0.1:{port} closed the connection" in error
+    finally:
+        receiver.terminate()
+        log = receiver.communicate(timeout=30)[1]
+    assert "wrong or missing token" in log and not (tmp_path / "live.npz").exists()
+
+
+def test_the_receiver_refuses_bad_options(run, tmp_path):
+    assert "nope.txt" in _one_line_error(run("stream", "receive", "--out", "nope.txt"))
+    assert "missing/live.usd" in _one_line_error(
+        run("stream", "receive", "--out", tmp_path / "missing" / "live.usd"))
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen()
+        port = busy.getsockname()[1]
+        assert f"cannot listen on 127.0.0.1:{port}" in _one_line_error(
+            run("stream", "receive", "--out", tmp_path / "a.npz", "--port", port))
