@@ -409,7 +409,7 @@ def stream_send_command(config, source, host, port, token, mesh_path, markers_pa
     model = resolve_model(config, mesh_path, markers_path, model_units)
     send(source, model, config, host=config.stream.host, port=config.stream.port,
          camera_path=camera_path, realtime=not fast, keys_out=keys_out,
-         token=config.stream.token)
+         token=config.stream.token, progress=log.isEnabledFor(logging.INFO))
 
 
 @command(stream_group, "receive")

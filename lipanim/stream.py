@@ -10,6 +10,7 @@ sender's side, :class:`LiveSession` (messages → output frames, on time) on the
 Only :func:`send` and :func:`receive`, at the bottom, touch sockets.
 """
 
+import contextlib
 import hmac
 import itertools
 import logging
@@ -28,6 +29,7 @@ from lipanim import interp, protocol
 from lipanim.config import Config
 from lipanim.errors import InputError, in_file
 from lipanim.markers import N_MARKERS
+from lipanim.progress import progress as progress_bar
 
 log = logging.getLogger("lipanim")
 
@@ -356,7 +358,7 @@ def check_port(port: int) -> None:
 
 
 def send(source: str, model, config: Config, *, host: str, port: int, camera_path=None,
-         realtime: bool = True, keys_out=None, token: str = "") -> int:
+         realtime: bool = True, keys_out=None, token: str = "", progress: bool = False) -> int:
     """Track ``source`` (a video file, or a camera index for OpenCV), lift and sample keys,
     and send them to the receiver at ``host``:``port``. Paced at the video's frame rate
     when ``realtime`` (as a camera would be). Returns the number of keys sent.
@@ -364,23 +366,57 @@ def send(source: str, model, config: Config, *, host: str, port: int, camera_pat
     InputError (one line) when the source cannot be read or tracked, the receiver cannot
     be reached, or it closes the connection.
     """
-    from lipanim import animate, lift
     from lipanim.files import write_atomic
     from lipanim.formats import Keys, keys_json, load_camera
-    from lipanim.track import TrackingError, track_live
+    from lipanim.track import TrackingError
 
     check_port(port)
-    frames, fps, size, is_camera = _open_source(source)
+    frames, info, is_camera = _open_source(source)
     camera = load_camera(camera_path) if camera_path else None
-    if camera is not None and camera.image_size != size:
+    if camera is not None and camera.image_size != (info.width, info.height):
         raise in_file(camera_path, f"image size {camera.image_size} differs from the "
-                                   f"video's {size}")
+                                   f"video's {(info.width, info.height)}")
+    where = _address(host, port)
+    sent: list[LiveKey] = []
+    started = time.monotonic()
+    with progress_bar(progress and info.frames > 300, info.frames, "streaming") as advance:
+        keys = _live_keys(_counting(frames, advance), info.fps, model, config, camera,
+                          (info.width, info.height), pace=realtime and not is_camera)
+        try:
+            first = next(keys)  # labelled and calibrated: now the receiver is wanted
+            with _connected(host, port) as transmit:
+                transmit(protocol.hello_message(config.animate.key_rate, token or None), 0)
+                log.info("sending to %s: %g keys/s from %s", where, config.animate.key_rate,
+                         source)
+                for key in itertools.chain([first], keys):
+                    transmit(protocol.key_message(len(sent), key.t, key.points,
+                                                  key.velocities, key.valid), len(sent))
+                    sent.append(key)
+                transmit(protocol.BYE, len(sent))
+        except TrackingError as e:
+            raise in_file(source, str(e)) from None
+    log.info("sent %d keys in %.1f s", len(sent), time.monotonic() - started)
+    if keys_out is not None and len(sent) >= 2:
+        points, velocities, before = [], [], model.rest_markers
+        for key in sent:
+            p, v = held(key.points, key.velocities, before)
+            points.append(p)
+            velocities.append(v)
+            before = p
+        write_atomic(keys_out, keys_json(Keys(np.array([k.t for k in sent]),
+                                              np.stack(points), np.stack(velocities))))
+    return len(sent)
+
+
+def _live_keys(frames, fps: float, model, config: Config, camera, size, *, pace: bool):
+    """The sender's stages, a frame at a time: track, calibrate, lift, sample keys.
+    Yields LiveKey; ``pace``: no faster than ``fps`` (a file played as a camera would)."""
+    from lipanim import animate, lift
+    from lipanim.track import track_live
+
     cfg = config.animate
-    try:
-        tracked = track_live(frames, config=config.track)
-        pose, tracked = _calibrated(tracked, model.rest_markers, camera, size, cfg.fov_deg)
-    except TrackingError as e:
-        raise in_file(source, str(e)) from None
+    tracked = track_live(frames, config=config.track)
+    pose, tracked = _calibrated(tracked, model.rest_markers, camera, size, cfg.fov_deg)
     if cfg.depth == "prior":
         basis, spread = animate.lip_motion_model(model.rest_markers)
 
@@ -393,55 +429,43 @@ def send(source: str, model, config: Config, *, host: str, port: int, camera_pat
 
     sampler = KeySampler(cfg.key_rate, fps, half_window=config.interp.dense_half_window,
                          order=config.interp.dense_order)
+    started, first = time.monotonic(), None
+    for index, points2d, _ in tracked:
+        t = index / fps
+        first = t if first is None else first
+        if pace:
+            time.sleep(max(0.0, started + (t - first) - time.monotonic()))
+        yield from sampler.push(t, lifted(points2d), np.isfinite(points2d[:, 0]))
+    yield from sampler.finish()
+
+
+@contextlib.contextmanager
+def _connected(host: str, port: int):
+    """``transmit(message, keys sent so far)`` on a connection to the receiver; InputError
+    when it cannot be reached or closes."""
     where = _address(host, port)
     try:
         connection = socket.create_connection((host, port), timeout=5.0)
     except OSError as e:
         raise InputError(f"cannot connect to the receiver at {where} "
                          f"({e.strerror or e}); start `lipanim stream receive` first") from None
-    sent: list[LiveKey] = []
 
-    def transmit(message):
+    def transmit(message, count):
         try:
             connection.sendall(protocol.encode(message))
         except OSError as e:
             raise InputError(f"the receiver at {where} closed the connection after "
-                             f"{len(sent)} keys ({e.strerror or e})") from None
+                             f"{count} keys ({e.strerror or e})") from None
 
-    started = time.monotonic()
     with connection:
         connection.settimeout(10.0)
-        transmit(protocol.hello_message(cfg.key_rate, token or None))
-        log.info("sending to %s: %g keys/s from %s", where, cfg.key_rate, source)
-        try:
-            first_t = None
-            for index, points2d, _ in tracked:
-                t = index / fps
-                first_t = t if first_t is None else first_t
-                if realtime and not is_camera:  # a camera paces itself
-                    time.sleep(max(0.0, started + (t - first_t) - time.monotonic()))
-                for key in sampler.push(t, lifted(points2d), np.isfinite(points2d[:, 0])):
-                    transmit(protocol.key_message(len(sent), key.t, key.points,
-                                                  key.velocities, key.valid))
-                    sent.append(key)
-        except TrackingError as e:
-            raise in_file(source, str(e)) from None
-        for key in sampler.finish():
-            transmit(protocol.key_message(len(sent), key.t, key.points, key.velocities,
-                                          key.valid))
-            sent.append(key)
-        transmit(protocol.BYE)
-    log.info("sent %d keys in %.1f s", len(sent), time.monotonic() - started)
-    if keys_out is not None and len(sent) >= 2:
-        points, velocities, before = [], [], model.rest_markers
-        for key in sent:
-            p, v = held(key.points, key.velocities, before)
-            points.append(p)
-            velocities.append(v)
-            before = p
-        write_atomic(keys_out, keys_json(Keys(np.array([k.t for k in sent]),
-                                              np.stack(points), np.stack(velocities))))
-    return len(sent)
+        yield transmit
+
+
+def _counting(frames, advance):
+    for frame in frames:
+        advance()
+        yield frame
 
 
 def _calibrated(tracked, rest_markers, camera, size, fov_deg: float, *, search: int = 30):
@@ -471,7 +495,7 @@ def _calibrated(tracked, rest_markers, camera, size, fov_deg: float, *, search: 
 
 
 def _open_source(source: str):
-    """(frames iterator of (H, W, 3) uint8 RGB, fps, (w, h) px, is a camera)."""
+    """(frames iterator of (H, W, 3) uint8 RGB, VideoInfo, is a camera)."""
     from lipanim import video
 
     if source.isdigit() and not Path(source).exists():
@@ -480,10 +504,10 @@ def _open_source(source: str):
         capture = cv2.VideoCapture(int(source))
         if not capture.isOpened():
             raise InputError(f"camera {source}: cannot be opened")
-        fps = capture.get(cv2.CAP_PROP_FPS) or 30.0
-        size = (int(capture.get(cv2.CAP_PROP_FRAME_WIDTH)),
-                int(capture.get(cv2.CAP_PROP_FRAME_HEIGHT)))
-        if min(size) <= 0:
+        info = video.VideoInfo(fps=capture.get(cv2.CAP_PROP_FPS) or 30.0,
+                               width=int(capture.get(cv2.CAP_PROP_FRAME_WIDTH)),
+                               height=int(capture.get(cv2.CAP_PROP_FRAME_HEIGHT)), frames=0)
+        if min(info.width, info.height) <= 0:
             capture.release()
             raise InputError(f"camera {source}: reports no image size")
 
@@ -497,9 +521,8 @@ def _open_source(source: str):
             finally:
                 capture.release()
 
-        return frames(), fps, size, True
-    info = video.probe(source)
-    return video.read_frames(source), info.fps, (info.width, info.height), False
+        return frames(), info, True
+    return video.read_frames(source), video.probe(source), False
 
 
 def receive(model, config: Config, outputs: list, *, host: str, port: int,
@@ -591,8 +614,12 @@ def _serve(connection: socket.socket, peer: str, model, settings: PlaybackSettin
     session.finish()
     lag = session.lag()
     lag = lag[np.isfinite(lag)]
-    behind = (f", made a median {np.median(lag):.3f} s (max {lag.max():.3f}) behind the "
-              "first key's clock" if len(lag) else "")
+    behind = ""
+    if len(lag):
+        median = float(np.median(lag))
+        behind = (f", made a median {abs(median):.3f} s "
+                  f"{'after' if median >= 0 else 'before'} their time on the first key's clock "
+                  f"(latest {lag.max():+.3f} s)")
     log.info("%s: %s; %d keys, %d frames%s, %d extrapolated while a key was late; %d "
              "messages dropped", peer, ending, len(session.keys), len(session.times), behind,
              int(session.extrapolated.sum()), sum(session.dropped.values()))
