@@ -12,6 +12,7 @@ import bench_interp  # noqa: E402
 import bench_pipeline  # noqa: E402
 import bench_real_motion  # noqa: E402
 import bench_render  # noqa: E402
+import bench_stream  # noqa: E402
 import bench_synth  # noqa: E402
 import bench_track  # noqa: E402
 
@@ -27,6 +28,7 @@ def main() -> None:
     lines += [""] + bench_track.main()
     lines += [""] + bench_pipeline.main()
     lines += [""] + bench_real_motion.main()
+    lines += [""] + bench_stream.main()
     lines += ["", f"Total benchmark time {time.perf_counter() - started:.1f} s."]
     out = Path(__file__).resolve().parent / "out"
     out.mkdir(exist_ok=True)
