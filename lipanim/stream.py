@@ -141,6 +141,7 @@ class PlaybackSettings:
     max_extrapolation: float = 0.25
     hello_timeout: float = 5.0
     idle_timeout: float = 10.0
+    max_seconds: float = 300.0
     token: str = ""
 
 
@@ -154,7 +155,7 @@ def playback_settings(config: Config) -> PlaybackSettings:
                             mode=config.interp.mode, slack=s.slack,
                             max_extrapolation=s.max_extrapolation,
                             hello_timeout=s.hello_timeout, idle_timeout=s.idle_timeout,
-                            token=s.token)
+                            max_seconds=s.max_seconds, token=s.token)
 
 
 class LiveSession:
@@ -169,9 +170,9 @@ class LiveSession:
     keys' clock. That clock is the latest any key of the last :data:`CLOCK_MEMORY` s
     arrived (arrival − t): after the link stalls, playback waits that much longer, so the
     keys after the stall are interpolated again, and it catches up once the stall is
-    forgotten. ``closing`` says why the connection must be closed (else
-    None), ``ended`` that the sender said bye. ``times`` (N,), ``markers`` (N, 16, 3) m and
-    ``extrapolated`` (N,) are the frames made so far.
+    forgotten. ``closing`` says why the connection must be closed (else None: a bad start,
+    or ``max_seconds`` of frames made), ``ended`` that the sender said bye. ``times`` (N,),
+    ``markers`` (N, 16, 3) m and ``extrapolated`` (N,) are the frames made so far.
     """
 
     def __init__(self, rest_markers: np.ndarray, settings: PlaybackSettings, *, now: float):
@@ -192,8 +193,8 @@ class LiveSession:
     # messages
 
     def handle(self, message, now: float) -> None:
-        """Take one decoded message (dict) or the ValueError of an unreadable one."""
-        self._heard = now
+        """Take one decoded message (dict) or the ValueError of an unreadable one. Only a
+        message taken (not dropped) counts against the idle timeout."""
         if isinstance(message, ValueError):
             return self._drop(f"unreadable message: {message}")
         kind = message["type"]
@@ -210,7 +211,7 @@ class LiveSession:
                     (hello.token or "").encode(), self.settings.token.encode()):
                 self.closing = "wrong or missing token"
                 return
-            self.hello = hello
+            self.hello, self._heard = hello, now
             return
         if kind == "key":
             try:
@@ -220,6 +221,8 @@ class LiveSession:
             reason = self._add(key, now)
             if reason:
                 self._drop(f"key {key.seq} dropped: {reason}")
+            else:
+                self._heard = now
         elif kind == "bye":
             self.ended = True
         elif kind == "hello":
@@ -264,7 +267,7 @@ class LiveSession:
         if self.hello is None and now - self._opened > s.hello_timeout:
             return f"no hello within {s.hello_timeout:g} s"
         if now - self._heard > s.idle_timeout:
-            return f"silent for {s.idle_timeout:g} s"
+            return f"no message taken for {s.idle_timeout:g} s"
         return None
 
     def wait(self, now: float) -> float:
@@ -288,8 +291,11 @@ class LiveSession:
 
     def advance(self, now: float) -> int:
         """Make the frames that are due; returns how many."""
-        made = 0
-        while self.keys:
+        made, most = 0, round(self.settings.max_seconds * self.settings.fps)
+        while self.keys and not self.closing:
+            if len(self._times) >= most:
+                self.closing = f"{self.settings.max_seconds:g} s played (stream.max_seconds)"
+                break
             t = self._next_time()
             if t <= self.keys[-1].t + TIME_EPS:
                 markers, extrapolated = self._interpolate(t), False
@@ -562,8 +568,11 @@ def receive(model, config: Config, outputs: list, *, host: str, port: int,
                 played += 1
                 cache = animate.point_cache(model, rig, session.times, session.markers,
                                             config, settings.fps)
-                written = [export.write(_numbered(out, played), cache) for out in outputs]
-                log.info("wrote %s", ", ".join(str(p) for p in written))
+                try:
+                    written = [export.write(_numbered(out, played), cache) for out in outputs]
+                    log.info("wrote %s", ", ".join(str(p) for p in written))
+                except (OSError, InputError) as e:
+                    log.error("could not write session %d: %s", played, e)
                 if once:
                     break
         except KeyboardInterrupt:

@@ -195,5 +195,18 @@ def test_silence_closes_a_connection():
                                                                idle_timeout=3.0), now=0.0)
     assert session.timed_out(0.9) is None and "no hello" in session.timed_out(1.1)
     session.handle(protocol.hello_message(RATE), 1.0)
-    assert session.timed_out(3.9) is None and "silent" in session.timed_out(4.1)
+    assert session.timed_out(3.9) is None and "no message taken" in session.timed_out(4.1)
     assert session.wait(2.0) == pytest.approx(2.0)
+    for now in (2.0, 3.0, 3.9):
+        session.handle({"type": "chatter"}, now)  # junk keeps no connection open
+    assert "no message taken" in session.timed_out(4.1)
+
+
+def test_a_session_ends_after_max_seconds_of_frames():
+    times, points = _speech(seconds=3.0)
+    keys, _ = _sampled(times, points)
+    session = _session(points[0], max_seconds=1.0)
+    for message in _messages(keys):
+        session.handle(message, 0.0)
+    session.advance(0.0)
+    assert len(session.times) == 30 and "1 s played" in session.closing
