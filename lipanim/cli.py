@@ -10,6 +10,7 @@ import time
 from pathlib import Path
 
 import click
+import numpy as np
 
 from lipanim import __version__, interp
 from lipanim.config import dump_yaml, load_config, override
@@ -363,6 +364,34 @@ def regress_command(config, sessions_dir, thresholds_path, out_dir):
     write_atomic(Path(out_dir) / "regress.md", "\n".join(rows) + "\n")
     if failed:
         raise click.exceptions.Exit(1)
+
+
+@command(cli, "calibrate")
+@click.argument("video_path", metavar="VIDEO", type=click.Path(dir_okay=False))
+@click.option("-o", "--out", "out_path", required=True, type=click.Path(dir_okay=False),
+              help="Output camera.json with the pose (R, t), for `stream send --camera`.")
+@click.option("--model", "mesh_path", type=click.Path(dir_okay=False),
+              help="Face mesh (default: model.path, else the bundled template).")
+@model_options
+@click.option("--camera", "camera_path", type=click.Path(dir_okay=False),
+              help="camera.json with the intrinsics (default: image size + animate.fov_deg).")
+def calibrate_command(config, video_path, out_path, mesh_path, markers_path, model_units,
+                      camera_path):
+    """The helmet camera's pose against the face model, from a video that starts at rest."""
+    from lipanim.formats import camera_json
+    from lipanim.pipeline import calibrate_video
+    from lipanim.rigging import resolve_model
+
+    model = resolve_model(config, mesh_path, markers_path, model_units)
+    camera, pose = calibrate_video(video_path, model, config, camera_path=camera_path,
+                                   progress=log.isEnabledFor(logging.INFO))
+    write_atomic(out_path, camera_json(camera))
+    distance = float(np.linalg.norm(pose.centre - model.rest_markers.mean(axis=0)))
+    log.info("pose on frame %d: %.3f px reprojection error, camera %.1f mm from the mouth "
+             "-> %s", pose.frame, pose.rms, 1000 * distance, out_path)
+    if pose.rms > 2.0:
+        log.warning("the rest markers fit no early frame well (%.1f px): the video should "
+                    "start with the mouth at rest", pose.rms)
 
 
 @cli.group("stream")

@@ -275,13 +275,15 @@ CAMERA_FORMAT = "lipanim.camera"
 @dataclass(frozen=True)
 class CameraFile:
     """A calibrated camera (OpenCV convention, model space → camera): ``image_size`` (w, h)
-    px, ``K`` (3, 3), ``dist`` (k,), ``R`` (3, 3), ``t`` (3,) m."""
+    px, ``K`` (3, 3), ``dist`` (k,), ``R`` (3, 3), ``t`` (3,) m; ``posed`` False where the
+    file gave only the intrinsics (R, t are then identity and zero)."""
 
     image_size: tuple[int, int]
     K: np.ndarray
     dist: np.ndarray
     R: np.ndarray
     t: np.ndarray
+    posed: bool = True
 
 
 def load_camera(path: str | Path) -> CameraFile:
@@ -303,13 +305,14 @@ def load_camera(path: str | Path) -> CameraFile:
         raise in_file(path, "dist must be 0, 4, 5, 8, 12 or 14 OpenCV coefficients")
     R = _points(path, data.get("R", np.eye(3).tolist()), (3, 3), "file", "R")
     t = _points(path, data.get("t", [0.0, 0.0, 0.0]), (3,), "file", "t")
-    return CameraFile(image_size=(size[0], size[1]), K=K, dist=dist, R=R, t=t)
+    return CameraFile(image_size=(size[0], size[1]), K=K, dist=dist, R=R, t=t,
+                      posed="R" in data and "t" in data)
 
 
 def camera_json(camera: CameraFile) -> str:
     """The text of a ``camera.json`` file."""
-    return dumps_json({
-        "format": CAMERA_FORMAT, "version": VERSION, "image_size": list(camera.image_size),
-        "K": np.asarray(camera.K).tolist(), "dist": np.asarray(camera.dist).tolist(),
-        "R": np.asarray(camera.R).tolist(), "t": np.asarray(camera.t).tolist(),
-    })
+    data = {"format": CAMERA_FORMAT, "version": VERSION, "image_size": list(camera.image_size),
+            "K": np.asarray(camera.K).tolist(), "dist": np.asarray(camera.dist).tolist()}
+    if camera.posed:
+        data.update(R=np.asarray(camera.R).tolist(), t=np.asarray(camera.t).tolist())
+    return dumps_json(data)

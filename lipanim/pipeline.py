@@ -13,8 +13,8 @@ from lipanim.config import Config
 from lipanim.errors import InputError, in_file
 from lipanim.face import FaceModel
 from lipanim.files import read_json
-from lipanim.formats import load_camera, load_keys, load_tracks
-from lipanim.lift import intrinsics_from_fov
+from lipanim.formats import CameraFile, load_camera, load_keys, load_tracks
+from lipanim.lift import Pose, intrinsics_from_fov
 from lipanim.rigging import rig_for
 
 log = logging.getLogger("lipanim")
@@ -75,3 +75,30 @@ def animate_file(input_path, model: FaceModel, config: Config, outputs: list, *,
              len(times), cfg.fps, model.path.name, time.perf_counter() - started,
              ", ".join(str(p) for p in written))
     return AnimateResult(cache=cache, motion=motion, rig=rig, outputs=written)
+
+
+def calibrate_video(video_path, model: FaceModel, config: Config, *, camera_path=None,
+                    progress: bool = False) -> tuple[CameraFile, Pose]:
+    """The helmet camera's pose against the model, from a video that starts at rest: the
+    markers tracked, solvePnP on the frame of the first 30 (from the first with most of the
+    outer contour) that the rest markers fit best, as `animate` does. Intrinsics from
+    ``camera_path`` (its pose, if any, is ignored), else a centred pinhole of
+    ``animate.fov_deg``."""
+    from lipanim import lift
+    from lipanim.track import track_video
+
+    tracks = track_video(video_path, config.track, progress=progress)
+    if camera_path:
+        camera = load_camera(camera_path)
+        if camera.image_size != tracks.image_size:
+            raise in_file(camera_path, f"image size {camera.image_size} differs from the "
+                                       f"video's {tracks.image_size}")
+        K, dist = camera.K, camera.dist
+    else:
+        K, dist = intrinsics_from_fov(tracks.image_size, config.animate.fov_deg), None
+    try:
+        pose = lift.calibrate(tracks.points, model.rest_markers, K, dist)
+    except ValueError as e:
+        raise in_file(video_path, str(e)) from None
+    return CameraFile(image_size=tracks.image_size, K=pose.K, dist=pose.dist, R=pose.R,
+                      t=pose.t), pose

@@ -476,27 +476,29 @@ def _counting(frames, advance):
 
 def _calibrated(tracked, rest_markers, camera, size, fov_deg: float, *, search: int = 30):
     """The camera pose, and ``tracked`` (an iterator of (index, points (16, 2), confidence))
-    to go on with. From camera.json's pose if given (a helmet camera calibrated against the
-    model once); else solvePnP on the one of the first ``search`` tracked frames the rest
+    to go on with. camera.json's pose if it has one (a helmet camera calibrated against the
+    model once: `lipanim calibrate`); else solvePnP (with its intrinsics, or a centred
+    pinhole of ``fov_deg``) on the one of the first ``search`` tracked frames the rest
     markers fit best, as `animate` does (those frames are held back meanwhile)."""
     from lipanim import lift
 
-    if camera is not None:
+    if camera is not None and camera.posed:
         index, points, confidence = next(tracked)
         pose = lift.Pose(K=camera.K, dist=camera.dist, R=camera.R, t=camera.t, rms=math.nan,
                          frame=index)
         log.info("camera pose from camera.json")
         return pose, itertools.chain([(index, points, confidence)], tracked)
     held_back = list(itertools.islice(tracked, search))
-    K = lift.intrinsics_from_fov(size, fov_deg)
-    pose = lift.calibrate(np.stack([p for _, p, _ in held_back]), rest_markers, K)
+    K, dist = ((camera.K, camera.dist) if camera is not None
+               else (lift.intrinsics_from_fov(size, fov_deg), None))
+    pose = lift.calibrate(np.stack([p for _, p, _ in held_back]), rest_markers, K, dist)
     index = held_back[pose.frame][0]
     pose = replace(pose, frame=index)
     log.info("camera calibrated on frame %d: reprojection error %.3f px", index, pose.rms)
     if pose.rms > 2.0:
         log.warning("the mouth is not at rest in the first tracked frames (%.1f px from the "
-                    "rest markers): depths will be off; give --camera camera.json with the "
-                    "helmet camera's pose", pose.rms)
+                    "rest markers): depths will be off; calibrate the camera on a video "
+                    "that starts at rest (lipanim calibrate) and give --camera", pose.rms)
     return pose, itertools.chain(held_back, tracked)
 
 

@@ -50,12 +50,44 @@ def _start_receiver(tmp_path, *args):
     raise AssertionError("the receiver did not start: " + "".join(lines))
 
 
+def _pose_error(camera, truth):
+    """(camera centre distance mm, rotation angle degrees) between two camera.json dicts."""
+    R, t = np.array(camera["R"]), np.array(camera["t"])
+    R0, t0 = np.array(truth["R"]), np.array(truth["t"])
+    centre = 1000 * np.linalg.norm(R.T @ t - R0.T @ t0)
+    angle = np.degrees(np.arccos(np.clip((np.trace(R @ R0.T) - 1) / 2, -1, 1)))
+    return centre, angle
+
+
+def test_calibrate_finds_the_helmet_cameras_pose(run, tmp_path):
+    truth = json.loads((CLEAN / "camera.json").read_text())
+    intrinsics = {k: v for k, v in truth.items() if k not in ("R", "t")}
+    (tmp_path / "intrinsics.json").write_text(json.dumps(intrinsics))
+    result = run("calibrate", CLEAN / "video.mp4", "-o", tmp_path / "camera.json",
+                 "--camera", tmp_path / "intrinsics.json")
+    assert result.exit_code == 0, result.stderr
+    assert "pose on frame 4: 0.0" in result.stderr
+    camera = json.loads((tmp_path / "camera.json").read_text())
+    centre, angle = _pose_error(camera, truth)
+    assert centre < 0.3 and angle < 0.1
+    assert camera["K"] == truth["K"]
+    text = tmp_path / "notes.mp4"
+    text.write_text("not a video")
+    bad = run("calibrate", text, "-o", tmp_path / "bad.json")
+    assert bad.exit_code == 2 and "notes.mp4: not a readable video" in bad.stderr
+    assert not (tmp_path / "bad.json").exists()
+
+
 def test_a_sample_session_streamed_live_matches_the_truth_and_the_keys_sent(run, tmp_path):
+    # the user's steps: calibrate on a video that starts at rest (no intrinsics known), then
+    # stream with that pose
+    calibrated = run("calibrate", CLEAN / "video.mp4", "-o", tmp_path / "camera.json")
+    assert calibrated.exit_code == 0, calibrated.stderr
     receiver, port = _start_receiver(tmp_path, "--once", "--out", "live.usd", "--out",
                                      "live.npz")
     try:
         sent = run("stream", "send", CLEAN / "video.mp4", "--port", port, "--fast",
-                   "--camera", CLEAN / "camera.json", "--keys-out", tmp_path / "sent.json")
+                   "--camera", tmp_path / "camera.json", "--keys-out", tmp_path / "sent.json")
         assert sent.exit_code == 0, sent.stderr
         log = receiver.communicate(timeout=60)[1]
     finally:
@@ -70,7 +102,8 @@ def test_a_sample_session_streamed_live_matches_the_truth_and_the_keys_sent(run,
                                   np.array([k["velocities"] for k in keys]), live["times"])
     np.testing.assert_allclose(live["markers"], expected, atol=1e-12)
     np.testing.assert_allclose(live["times"], interp.output_times(key_t[0], key_t[-1], 30.0))
-    # against the truth: as close as `animate` gets offline (0.53 mm mean on clean)
+    # against the truth: as close as `animate` gets offline (0.53 mm mean on clean; 0.52
+    # measured here)
     truth = json.loads((CLEAN / "truth.json").read_text())["frames"]
     frames = np.rint(live["times"] * 30).astype(int)
     target = np.array([truth[i]["points3d"] for i in frames])
@@ -203,3 +236,24 @@ def test_the_receiver_refuses_bad_options(run, tmp_path):
         port = busy.getsockname()[1]
         assert f"cannot listen on 127.0.0.1:{port}" in _one_line_error(
             run("stream", "receive", "--out", tmp_path / "a.npz", "--port", port))
+
+
+def test_a_camera_file_without_a_pose_has_its_pose_solved_with_its_intrinsics(run, tmp_path):
+    from lipanim.formats import camera_json, load_camera
+
+    truth = json.loads((CLEAN / "camera.json").read_text())
+    (tmp_path / "intrinsics.json").write_text(json.dumps(
+        {k: v for k, v in truth.items() if k not in ("R", "t")}))
+    camera = load_camera(tmp_path / "intrinsics.json")
+    assert not camera.posed and load_camera(CLEAN / "camera.json").posed
+    assert "R" not in json.loads(camera_json(camera))
+    receiver, port = _start_receiver(tmp_path, "--once", "--out", "live.npz")
+    try:
+        sent = run("stream", "send", CLEAN / "video.mp4", "--port", port, "--fast",
+                   "--camera", tmp_path / "intrinsics.json")
+        receiver.communicate(timeout=60)
+    finally:
+        receiver.kill()
+    assert sent.exit_code == 0, sent.stderr
+    assert "camera calibrated on frame" in sent.stderr
+    assert "the mouth is not at rest in the first tracked frames" in sent.stderr
