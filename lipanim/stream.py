@@ -377,7 +377,7 @@ def send(source: str, model, config: Config, *, host: str, port: int, camera_pat
     from lipanim.track import TrackingError
 
     check_port(port)
-    frames, info, is_camera = _open_source(source)
+    frames, info, stamps = _open_source(source)
     camera = load_camera(camera_path) if camera_path else None
     if camera is not None and camera.image_size != (info.width, info.height):
         raise in_file(camera_path, f"image size {camera.image_size} differs from the "
@@ -387,7 +387,8 @@ def send(source: str, model, config: Config, *, host: str, port: int, camera_pat
     started = time.monotonic()
     with progress_bar(progress and info.frames > 300, info.frames, "streaming") as advance:
         keys = _live_keys(_counting(frames, advance), info.fps, model, config, camera,
-                          (info.width, info.height), pace=realtime and not is_camera)
+                          (info.width, info.height), pace=realtime and stamps is None,
+                          stamps=stamps)
         try:
             first = next(keys)  # labelled and calibrated: now the receiver is wanted
             with _connected(host, port) as transmit:
@@ -414,9 +415,12 @@ def send(source: str, model, config: Config, *, host: str, port: int, camera_pat
     return len(sent)
 
 
-def _live_keys(frames, fps: float, model, config: Config, camera, size, *, pace: bool):
+def _live_keys(frames, fps: float, model, config: Config, camera, size, *, pace: bool,
+               stamps: list | None = None):
     """The sender's stages, a frame at a time: track, calibrate, lift, sample keys.
-    Yields LiveKey; ``pace``: no faster than ``fps`` (a file played as a camera would)."""
+    Yields LiveKey. Frame i is at i / ``fps`` s, or, from a camera, at ``stamps[i]`` (s
+    since its first frame was read: a camera drops frames when the reader falls behind).
+    ``pace``: no faster than ``fps`` (a file played as a camera would be)."""
     from lipanim import animate, lift
     from lipanim.track import track_live
 
@@ -437,7 +441,7 @@ def _live_keys(frames, fps: float, model, config: Config, camera, size, *, pace:
                          order=config.interp.dense_order)
     started, first = time.monotonic(), None
     for index, points2d, _ in tracked:
-        t = index / fps
+        t = index / fps if stamps is None else stamps[index]
         first = t if first is None else first
         if pace:
             time.sleep(max(0.0, started + (t - first) - time.monotonic()))
@@ -503,7 +507,9 @@ def _calibrated(tracked, rest_markers, camera, size, fov_deg: float, *, search: 
 
 
 def _open_source(source: str):
-    """(frames iterator of (H, W, 3) uint8 RGB, VideoInfo, is a camera)."""
+    """(frames iterator of (H, W, 3) uint8 RGB, VideoInfo, stamps): ``stamps`` None for a
+    video file, for a camera the list its frames' times (s since the first) are added to as
+    they are read."""
     from lipanim import video
 
     if source.isdigit() and not Path(source).exists():
@@ -518,6 +524,7 @@ def _open_source(source: str):
         if min(info.width, info.height) <= 0:
             capture.release()
             raise InputError(f"camera {source}: reports no image size")
+        stamps, origin = [], []
 
         def frames():
             try:
@@ -525,12 +532,15 @@ def _open_source(source: str):
                     ok, bgr = capture.read()
                     if not ok:
                         return
+                    now = time.monotonic()
+                    origin[:] = origin or [now]
+                    stamps.append(now - origin[0])
                     yield cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
             finally:
                 capture.release()
 
-        return frames(), info, True
-    return video.read_frames(source), video.probe(source), False
+        return frames(), info, stamps
+    return video.read_frames(source), video.probe(source), None
 
 
 def receive(model, config: Config, outputs: list, *, host: str, port: int,

@@ -2,6 +2,7 @@
 receiver that outlives bad peers, and the sender's errors."""
 
 import dataclasses
+import itertools
 import json
 import os
 import socket
@@ -9,6 +10,7 @@ import struct
 import subprocess
 import sys
 import threading
+import time
 from pathlib import Path
 
 import numpy as np
@@ -257,3 +259,36 @@ def test_a_camera_file_without_a_pose_has_its_pose_solved_with_its_intrinsics(ru
     assert sent.exit_code == 0, sent.stderr
     assert "camera calibrated on frame" in sent.stderr
     assert "the mouth is not at rest in the first tracked frames" in sent.stderr
+
+
+def test_a_camera_source_gives_rgb_frames_stamped_as_they_are_read(monkeypatch):
+    import cv2
+
+    from lipanim import stream, video
+
+    clip = list(itertools.islice(video.read_frames(CLEAN / "video.mp4"), 5))
+
+    class FakeCamera:  # what cv2.VideoCapture(0) gives: BGR frames, then read() fails
+        def __init__(self, index):
+            self.index, self.frames = index, [f[:, :, ::-1].copy() for f in clip]
+
+        def isOpened(self):
+            return self.index == 0
+
+        def get(self, prop):
+            return {cv2.CAP_PROP_FPS: 30.0, cv2.CAP_PROP_FRAME_WIDTH: 640,
+                    cv2.CAP_PROP_FRAME_HEIGHT: 480}[prop]
+
+        def read(self):
+            time.sleep(0.01)
+            return (True, self.frames.pop(0)) if self.frames else (False, None)
+
+        def release(self):
+            pass
+
+    monkeypatch.setattr(cv2, "VideoCapture", FakeCamera)
+    frames, info, stamps = stream._open_source("0")
+    assert (info.fps, info.width, info.height) == (30.0, 640, 480)
+    read = list(frames)
+    assert len(read) == 5 and all((a == b).all() for a, b in zip(read, clip, strict=True))
+    assert stamps[0] == 0 and (np.diff(stamps) >= 0.009).all()
