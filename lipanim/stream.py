@@ -573,9 +573,16 @@ def receive(model, config: Config, outputs: list, *, host: str, port: int,
         try:
             while True:
                 connection, peer = server.accept()
+                where = _address(*peer[:2])
                 with connection:
-                    session = _serve(connection, _address(*peer[:2]), model, settings)
-                if len(session.times) == 0:
+                    try:
+                        session = _serve(connection, where, model, settings)
+                    except Exception as e:  # a bug must not take the receiver down
+                        log.error("%s: dropped after an internal error: %r", where, e)
+                        continue
+                if len(session.times) < 2:
+                    if session.keys:
+                        log.warning("%s: one frame played; nothing written", where)
                     continue
                 played += 1
                 cache = animate.point_cache(model, rig, session.times, session.markers,
