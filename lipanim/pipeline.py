@@ -53,14 +53,7 @@ def animate_file(input_path, model: FaceModel, config: Config, outputs: list, *,
                                               relative=relative)
         else:
             tracks = load_tracks(input_path, data)
-            if camera_path:
-                camera = load_camera(camera_path)
-                if camera.image_size != tracks.image_size:
-                    raise in_file(camera_path, f"image size {camera.image_size} differs from "
-                                               f"the tracks' {tracks.image_size}")
-                K, dist = camera.K, camera.dist
-            else:
-                K, dist = intrinsics_from_fov(tracks.image_size, cfg.fov_deg), None
+            K, dist = intrinsics(camera_path, tracks.image_size, cfg.fov_deg)
             motion = animate.motion_from_tracks(tracks, model, config, K=K, dist=dist,
                                                 key_rate=cfg.key_rate)
             log.info("camera calibrated on frame %d: reprojection error %.3f px",
@@ -77,6 +70,18 @@ def animate_file(input_path, model: FaceModel, config: Config, outputs: list, *,
     return AnimateResult(cache=cache, motion=motion, rig=rig, outputs=written)
 
 
+def intrinsics(camera_path, image_size: tuple[int, int], fov_deg: float):
+    """K (3, 3) and distortion (or None) from camera.json at ``camera_path`` (its image
+    size must be ``image_size``), else a centred pinhole of ``fov_deg``."""
+    if not camera_path:
+        return intrinsics_from_fov(image_size, fov_deg), None
+    camera = load_camera(camera_path)
+    if camera.image_size != tuple(image_size):
+        raise in_file(camera_path, f"image size {camera.image_size} differs from the "
+                                   f"video's {tuple(image_size)}")
+    return camera.K, camera.dist
+
+
 def calibrate_video(video_path, model: FaceModel, config: Config, *, camera_path=None,
                     progress: bool = False) -> tuple[CameraFile, Pose]:
     """The helmet camera's pose against the model, from a video that starts at rest: the
@@ -88,14 +93,7 @@ def calibrate_video(video_path, model: FaceModel, config: Config, *, camera_path
     from lipanim.track import track_video
 
     tracks = track_video(video_path, config.track, progress=progress)
-    if camera_path:
-        camera = load_camera(camera_path)
-        if camera.image_size != tracks.image_size:
-            raise in_file(camera_path, f"image size {camera.image_size} differs from the "
-                                       f"video's {tracks.image_size}")
-        K, dist = camera.K, camera.dist
-    else:
-        K, dist = intrinsics_from_fov(tracks.image_size, config.animate.fov_deg), None
+    K, dist = intrinsics(camera_path, tracks.image_size, config.animate.fov_deg)
     try:
         pose = lift.calibrate(tracks.points, model.rest_markers, K, dist)
     except ValueError as e:

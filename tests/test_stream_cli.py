@@ -77,6 +77,10 @@ def test_calibrate_finds_the_helmet_cameras_pose(run, tmp_path):
     text.write_text("not a video")
     bad = run("calibrate", text, "-o", tmp_path / "bad.json")
     assert bad.exit_code == 2 and "notes.mp4: not a readable video" in bad.stderr
+    (tmp_path / "small.json").write_text(json.dumps({**intrinsics, "image_size": [320, 240]}))
+    bad = run("calibrate", CLEAN / "video.mp4", "-o", tmp_path / "bad.json", "--camera",
+              tmp_path / "small.json")
+    assert bad.exit_code == 2 and "(320, 240) differs from the video's (640, 480)" in bad.stderr
     assert not (tmp_path / "bad.json").exists()
 
 
