@@ -419,7 +419,8 @@ def stream_options(f):
               help="Face mesh the markers are lifted onto (default: the bundled template).")
 @model_options
 @click.option("--camera", "camera_path", type=click.Path(dir_okay=False),
-              help="camera.json with the intrinsics (default: image size + animate.fov_deg).")
+              help="camera.json from `lipanim calibrate` (its pose is used), or intrinsics "
+                   "only (the pose is then solved on the first frames).")
 @click.option("--key-rate", type=float, help="Keys/s (default: animate.key_rate, 8).")
 @click.option("--fast", is_flag=True,
               help="Send a video file as fast as it is tracked, not at its frame rate.")

@@ -23,3 +23,11 @@ def progress(wanted: bool, total: int | None, label: str):
         yield lambda: bar.advance(task)
     finally:
         bar.stop()
+
+
+def counting(items, advance):
+    """``items``, calling ``advance()`` as each is taken (a progress bar's step)."""
+    for item in items:
+        if advance is not None:
+            advance()
+        yield item

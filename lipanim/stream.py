@@ -29,6 +29,7 @@ from lipanim import interp, protocol
 from lipanim.config import Config
 from lipanim.errors import InputError, in_file
 from lipanim.markers import N_MARKERS
+from lipanim.progress import counting
 from lipanim.progress import progress as progress_bar
 
 log = logging.getLogger("lipanim")
@@ -386,7 +387,7 @@ def send(source: str, model, config: Config, *, host: str, port: int, camera_pat
     sent: list[LiveKey] = []
     started = time.monotonic()
     with progress_bar(progress and info.frames > 300, info.frames, "streaming") as advance:
-        keys = _live_keys(_counting(frames, advance), info.fps, model, config, camera,
+        keys = _live_keys(counting(frames, advance), info.fps, model, config, camera,
                           (info.width, info.height), pace=realtime and stamps is None,
                           stamps=stamps)
         try:
@@ -470,12 +471,6 @@ def _connected(host: str, port: int):
     with connection:
         connection.settimeout(10.0)
         yield transmit
-
-
-def _counting(frames, advance):
-    for frame in frames:
-        advance()
-        yield frame
 
 
 def _calibrated(tracked, rest_markers, camera, size, fov_deg: float, *, search: int = 30):

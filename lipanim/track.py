@@ -66,6 +66,7 @@ from lipanim.config import TrackConfig
 from lipanim.errors import in_file
 from lipanim.formats import Tracks
 from lipanim.markers import MARKER_NAMES, N_MARKERS, N_PER_CONTOUR
+from lipanim.progress import counting
 from lipanim.progress import progress as progress_bar
 from lipanim.stickers import (
     Blobs,
@@ -808,7 +809,7 @@ def track(
     """
     cfg = config
     iterator = iter(frames)
-    counted = _counting(iterator, on_frame)
+    counted = counting(iterator, on_frame)
     buffered, start, blobs = _first_good(counted, cfg)
     first = buffered[start]
     initial = _labelled(first, blobs, cfg)
@@ -876,13 +877,6 @@ def _backward(frames: list, start: tuple, history: deque, cfg: TrackConfig) -> l
     backward = _Tracker(frames[0].shape, *start, cfg)
     backward.history = deque(history, maxlen=history.maxlen)
     return [backward.step(f) for f in reversed(frames)][::-1]
-
-
-def _counting(iterator, on_frame):
-    for frame in iterator:
-        if on_frame is not None:
-            on_frame()
-        yield frame
 
 
 def smooth(points: np.ndarray, window: int) -> np.ndarray:
