@@ -102,7 +102,7 @@ def point_cache(model: FaceModel, rig: deform.Rig, times: np.ndarray, markers: n
                 config: Config, fps: float) -> PointCache:
     """The deformed face, markers and muscle nodes at every output time."""
     return PointCache(
-        fps=fps, times=times, points=deform.deform(rig, model.vertices, markers),
-        faces=model.faces, markers=markers, nodes=muscle.nodes(markers, ring=config.muscle.ring),
-        quads=muscle.quads(), rest=model.vertices, rest_markers=model.rest_markers,
-        moving=rig.moving, weights=rig.weights)
+        fps=fps, times=times, faces=model.faces, markers=markers,
+        nodes=muscle.nodes(markers, ring=config.muscle.ring), quads=muscle.quads(),
+        rest=model.vertices, rest_markers=rig.rest_markers, moving=rig.moving,
+        weights=rig.weights)

@@ -72,17 +72,25 @@ class Rig:
 
 def deform(rig: Rig, rest: np.ndarray, markers: np.ndarray) -> np.ndarray:
     """Deformed vertices (T, V, 3) float32 m for marker positions ``markers`` (T, 16, 3) m."""
+    return displaced(rest, rig.moving, rig.weights, rig.rest_markers, markers)
+
+
+def displaced(rest: np.ndarray, moving: np.ndarray, weights: np.ndarray,
+              rest_markers: np.ndarray, markers: np.ndarray) -> np.ndarray:
+    """``rest`` (V, 3) m with vertices ``moving`` (M,) displaced by ``weights`` (M, 16) ×
+    the markers' displacements from ``rest_markers`` (16, 3): (T, V, 3) float32 m for
+    ``markers`` (T, 16, 3) or (16, 3) m."""
     markers = np.asarray(markers, dtype=np.float64)
     if markers.ndim == 2:
         markers = markers[None]
     if markers.shape[1:] != (N_MARKERS, 3):
         raise ValueError(f"markers must be (T, 16, 3), got {markers.shape}")
-    displacement = (markers - rig.rest_markers).astype(np.float32)  # (T, 16, 3)
+    displacement = (markers - rest_markers).astype(np.float32)  # (T, 16, 3)
     frames = len(markers)
-    moved = rig.weights.astype(np.float32) @ displacement.transpose(1, 0, 2).reshape(
+    moved = weights.astype(np.float32) @ displacement.transpose(1, 0, 2).reshape(
         N_MARKERS, -1)  # (M, T·3): one BLAS product for all frames
     out = np.broadcast_to(rest.astype(np.float32), (frames,) + rest.shape).copy()
-    out[:, rig.moving] += moved.reshape(len(rig.moving), frames, 3).transpose(1, 0, 2)
+    out[:, moving] += moved.reshape(len(moving), frames, 3).transpose(1, 0, 2)
     return out
 
 

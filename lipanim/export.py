@@ -1,24 +1,29 @@
 """Point caches of an animated face: USD, glTF binary (.glb) and NPZ (SPEC §6).
 
-Every exporter takes an ``Animation`` of arrays and returns what to write; ``write`` picks
-the exporter by extension and writes atomically. Arrays (metres, model space, SPEC §2):
-``points`` (T, V, 3) float32, ``times`` (T,) s, ``faces`` (F, 3), ``markers`` (T, 16, 3),
-``nodes`` (T, 160, 3). The glTF exporter also needs the linear basis of the deformation:
-``rest`` (V, 3), ``rest_markers`` (16, 3) and ``moving`` (M,) / ``weights`` (M, 16) of the rig.
+Every exporter takes a ``PointCache`` and returns what to write; ``write`` picks the
+exporter by extension and writes atomically. Arrays (metres, model space, SPEC §2):
+``times`` (T,) s, ``faces`` (F, 3), ``markers`` (T, 16, 3), ``nodes`` (T, 160, 3), and the
+linear deformation that gives the face's vertices (T, V, 3) float32 from the markers:
+``rest`` (V, 3), ``rest_markers`` (16, 3), ``moving`` (M,) / ``weights`` (M, 16) of the rig.
+The vertices are computed :data:`CHUNK` frames at a time as they are written, so minutes
+of animation never hold T × V points in memory twice (the glTF file stores the basis
+itself, as morph targets).
 """
 
-import io
 import json
 import struct
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from lipanim.deform import displaced
 from lipanim.errors import in_file
 from lipanim.files import write_atomic
 
 SUFFIXES = (".usd", ".usda", ".usdc", ".glb", ".npz")
+CHUNK = 64  # frames of vertices computed at once while writing
 
 
 @dataclass(frozen=True)
@@ -27,7 +32,6 @@ class PointCache:
 
     fps: float
     times: np.ndarray
-    points: np.ndarray
     faces: np.ndarray
     markers: np.ndarray
     nodes: np.ndarray
@@ -36,6 +40,16 @@ class PointCache:
     rest_markers: np.ndarray
     moving: np.ndarray
     weights: np.ndarray
+
+    def frames(self, start: int = 0, stop: int | None = None) -> np.ndarray:
+        """The deformed face's vertices (n, V, 3) float32 m of frames ``start`` … stop − 1."""
+        return displaced(self.rest, self.moving, self.weights, self.rest_markers,
+                         self.markers[start:stop])
+
+    @property
+    def points(self) -> np.ndarray:
+        """Every frame's vertices (T, V, 3) float32 m (for short caches: T × V × 12 bytes)."""
+        return self.frames()
 
 
 def check_suffix(path) -> str:
@@ -51,7 +65,7 @@ def write(path, cache: PointCache) -> Path:
     """Write ``cache`` to ``path`` (type by extension), atomically."""
     suffix = check_suffix(path)
     if suffix == ".npz":
-        return write_atomic(path, npz_bytes(cache))
+        return write_atomic(path, lambda tmp: write_npz(tmp, cache))
     if suffix == ".glb":
         return write_atomic(path, glb_bytes(cache))
     return write_atomic(path, lambda tmp: usd_stage(cache, tmp).GetRootLayer().Save())
@@ -60,13 +74,25 @@ def write(path, cache: PointCache) -> Path:
 # --- NPZ --------------------------------------------------------------------------------------
 
 
-def npz_bytes(cache: PointCache) -> bytes:
-    """points (T, V, 3) float32, times (T,), faces (F, 3), markers (T, 16, 3), nodes."""
-    buffer = io.BytesIO()
-    np.savez(buffer, points=cache.points.astype(np.float32), times=cache.times,
-             faces=cache.faces.astype(np.int32), markers=cache.markers, nodes=cache.nodes,
-             quads=cache.quads.astype(np.int32), rest=cache.rest, fps=np.array(cache.fps))
-    return buffer.getvalue()
+def write_npz(path, cache: PointCache) -> None:
+    """An uncompressed ``.npz`` (what ``np.savez`` writes) at ``path``: points (T, V, 3)
+    float32, times (T,), faces (F, 3), markers (T, 16, 3), nodes, quads, rest, fps. The
+    points are written :data:`CHUNK` frames at a time."""
+    arrays = {"times": cache.times, "faces": cache.faces.astype(np.int32),
+              "markers": cache.markers, "nodes": cache.nodes,
+              "quads": cache.quads.astype(np.int32), "rest": cache.rest,
+              "fps": np.array(cache.fps)}
+    frames = len(cache.times)
+    with zipfile.ZipFile(path, "w", zipfile.ZIP_STORED, allowZip64=True) as archive:
+        with archive.open("points.npy", "w", force_zip64=True) as f:
+            header = {"descr": np.lib.format.dtype_to_descr(np.dtype(np.float32)),
+                      "fortran_order": False, "shape": (frames,) + cache.rest.shape}
+            np.lib.format.write_array_header_2_0(f, header)
+            for start in range(0, frames, CHUNK):
+                f.write(np.ascontiguousarray(cache.frames(start, start + CHUNK)).tobytes())
+        for name, array in arrays.items():
+            with archive.open(f"{name}.npy", "w", force_zip64=True) as f:
+                np.lib.format.write_array(f, np.asarray(array), allow_pickle=False)
 
 
 # --- USD --------------------------------------------------------------------------------------
@@ -79,7 +105,7 @@ def usd_stage(cache: PointCache, path):
     0, 1, …), Markers (UsdGeomPoints) and Muscle (quad mesh of the 160 nodes), both also per
     frame. timeCodesPerSecond = framesPerSecond = fps; upAxis Y; metersPerUnit 1.
     """
-    from pxr import Gf, Sdf, Usd, UsdGeom, Vt
+    from pxr import Sdf, Usd, UsdGeom, Vt
 
     layer = Sdf.Layer.CreateNew(str(path))
     stage = Usd.Stage.Open(layer)
@@ -100,32 +126,36 @@ def usd_stage(cache: PointCache, path):
             np.full(len(faces), faces.shape[1], dtype=np.int32)))
         prim.CreateFaceVertexIndicesAttr(Vt.IntArray.FromNumpy(
             faces.astype(np.int32).ravel()))
-        _time_sampled(prim, per_frame, Vt, Gf)
+        _time_sampled(prim, len(cache.times), per_frame, Vt)
         return prim
 
-    mesh("Mesh", cache.faces, cache.points)
-    mesh("Muscle", cache.quads, cache.nodes)
+    mesh("Mesh", cache.faces, cache.frames)
+    mesh("Muscle", cache.quads, lambda a, b: cache.nodes[a:b])
     points = UsdGeom.Points.Define(stage, "/Face/Markers")
     size = float(np.linalg.norm(np.ptp(cache.rest_markers, axis=0)))
     points.CreateWidthsAttr(Vt.FloatArray([0.02 * size] * cache.markers.shape[1]))
-    _time_sampled(points, cache.markers, Vt, Gf)
+    _time_sampled(points, len(cache.times), lambda a, b: cache.markers[a:b], Vt)
     return stage
 
 
-def _time_sampled(prim, per_frame, Vt, Gf) -> None:
-    """points (float3[]) and extent at integer time codes 0 … T−1 (written as one batch of
+def _time_sampled(prim, frames: int, chunk, Vt) -> None:
+    """points (float3[]) and extent at integer time codes 0 … frames − 1, from
+    ``chunk(a, b)`` → (b − a, N, 3) points of frames a … b − 1 (written as one batch of
     layer edits, which is several times faster than attribute by attribute)."""
     from pxr import Sdf
 
     points_path = prim.CreatePointsAttr().GetPath()
     extent_path = prim.CreateExtentAttr().GetPath()
     layer = prim.GetPrim().GetStage().GetRootLayer()
-    data = np.ascontiguousarray(per_frame, dtype=np.float32)
-    bounds = np.stack([data.min(axis=1), data.max(axis=1)], axis=1)  # (T, 2, 3)
     with Sdf.ChangeBlock():
-        for i in range(len(data)):
-            layer.SetTimeSample(points_path, float(i), Vt.Vec3fArray.FromNumpy(data[i]))
-            layer.SetTimeSample(extent_path, float(i), Vt.Vec3fArray.FromNumpy(bounds[i]))
+        for start in range(0, frames, CHUNK):
+            data = np.ascontiguousarray(chunk(start, start + CHUNK), dtype=np.float32)
+            bounds = np.stack([data.min(axis=1), data.max(axis=1)], axis=1)  # (n, 2, 3)
+            for i in range(len(data)):
+                layer.SetTimeSample(points_path, float(start + i),
+                                    Vt.Vec3fArray.FromNumpy(data[i]))
+                layer.SetTimeSample(extent_path, float(start + i),
+                                    Vt.Vec3fArray.FromNumpy(bounds[i]))
 
 
 # --- glTF binary ------------------------------------------------------------------------------

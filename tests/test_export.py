@@ -192,3 +192,30 @@ def test_render_reads_every_point_cache_lipanim_writes(animated, name, run, tmp_
     still = tmp_path / "still.png"
     result = run("render", folder / name, "--png", still, "--frame", 5)
     assert result.exit_code == 0 and still.stat().st_size > 1000, result.stderr
+
+
+def test_long_caches_are_written_a_chunk_of_frames_at_a_time_exactly(tmp_path):
+    """The writers compute the vertices CHUNK frames at a time (minutes of animation never
+    hold T × V points twice); frames across chunk edges come out as one deformation."""
+    from lipanim import export, muscle
+    from lipanim.animation import load_animation
+    from lipanim.deform import displaced
+
+    rng = np.random.default_rng(7)
+    frames = 2 * export.CHUNK + 13
+    rest = rng.normal(0, 0.05, (40, 3))
+    markers = rng.normal(0, 0.02, (frames, 16, 3))
+    cache = export.PointCache(
+        fps=30.0, times=np.arange(frames) / 30, faces=np.array([[0, 1, 2], [2, 3, 0]]),
+        markers=markers, nodes=muscle.nodes(markers), quads=muscle.quads(), rest=rest,
+        rest_markers=markers[0], moving=np.arange(5, 25),
+        weights=rng.uniform(0, 0.2, (20, 16)))
+    whole = displaced(rest, cache.moving, cache.weights, cache.rest_markers, markers)
+    np.testing.assert_array_equal(cache.points, whole)
+    for name in ("c.npz", "c.usda"):
+        export.write(tmp_path / name, cache)
+        anim = load_animation(tmp_path / name)
+        np.testing.assert_array_equal(anim.points, whole)
+    with np.load(tmp_path / "c.npz") as npz:
+        assert npz["points"].dtype == np.float32 and npz["fps"] == 30.0
+        np.testing.assert_array_equal(npz["markers"], markers)
