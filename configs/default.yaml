@@ -49,7 +49,7 @@ stream:  # Live mode (`lipanim stream`, SPEC §7); keys/s and frames/s: animate'
   max_extrapolation: 0.25  # receiver: longest a marker is extrapolated with its last velocity before it is held (s, >= 0)
   hello_timeout: 5.0  # receiver: a connection that sends no hello within this is closed (s)
   idle_timeout: 10.0  # receiver: a connection that sends nothing it can take for this long is closed (s)
-  max_seconds: 300.0  # receiver: longest session; then it is ended and written (s; the point cache holds every frame: 190 MB per 10 s on the 53k-vertex template)
+  max_seconds: 300.0  # receiver: longest session; then it is ended and written (s; writing USD holds every frame: 190 MB per 10 s on the 53k-vertex template)
   token: ''  # shared secret: the receiver refuses a hello without it (empty: none)
 
 render:  # Preview rendering (`lipanim render`): offscreen GL, H.264 MP4.

@@ -151,7 +151,7 @@ class StreamConfig:
         10.0, "receiver: a connection that sends nothing it can take for this long is closed "
         "(s)", above=0)
     max_seconds: float = _setting(
-        300.0, "receiver: longest session; then it is ended and written (s; the point cache "
+        300.0, "receiver: longest session; then it is ended and written (s; writing USD "
         "holds every frame: 190 MB per 10 s on the 53k-vertex template)", above=0)
     token: str = _setting("", "shared secret: the receiver refuses a hello without it "
                               "(empty: none)")
