@@ -38,6 +38,7 @@ TIME_EPS = 1e-9  # s
 MAX_KEY_GAP = 2.0  # s: a key later than this after the one before is dropped
 LOGGED_DROPS = 10  # messages dropped per connection that are logged one by one
 CLOCK_MEMORY = 5.0  # s of keys whose arrival sets the receiver's playback clock
+STATUS_EVERY = 10.0  # s between the receiver's status lines while a sender plays
 
 
 # --- sender: lifted frames → keys ---------------------------------------------------------------
@@ -605,13 +606,19 @@ def _serve(connection: socket.socket, peer: str, model, settings: PlaybackSettin
     session = LiveSession(model.rest_markers, settings, now=time.monotonic())
     decoder = protocol.Decoder()
     connection.setblocking(False)
-    ending = None
+    ending, report_at = None, time.monotonic() + STATUS_EVERY
     while ending is None:
         now = time.monotonic()
         session.advance(now)
         ending = session.closing or session.timed_out(now) or ("bye" if session.ended else None)
         if ending:
             break
+        if now >= report_at:
+            report_at = now + STATUS_EVERY
+            log.info("%s: %d keys, %d frames (to t = %.1f s), %d extrapolated", peer,
+                     len(session.keys), len(session.times),
+                     session.times[-1] if len(session.times) else 0.0,
+                     int(session.extrapolated.sum()))
         readable, _, _ = select.select([connection], [], [], min(session.wait(now), 0.5))
         if not readable:
             continue
