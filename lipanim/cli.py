@@ -5,7 +5,9 @@ code 2 and no output file. Logs go to stderr; data go to files.
 """
 
 import functools
+import json
 import logging
+import sys
 import time
 from pathlib import Path
 
@@ -447,28 +449,37 @@ def stream_send_command(config, source, host, port, token, mesh_path, markers_pa
 @click.option("--model", "mesh_path", type=click.Path(dir_okay=False),
               help="Face mesh to deform (default: model.path, else the bundled template).")
 @model_options
-@click.option("--out", "outputs", multiple=True, required=True,
-              type=click.Path(dir_okay=False),
+@click.option("--out", "outputs", multiple=True, type=click.Path(dir_okay=False),
               help="Point cache written when a sender ends (.usd/.usda/.usdc, .glb, .npz); "
                    "may be given more than once; the n-th sender's gets -n before the suffix.")
 @click.option("--fps", type=float, help="Output frame rate (default: animate.fps).")
 @click.option("--once", is_flag=True, help="Stop after the first sender.")
+@click.option("--jsonl", is_flag=True,
+              help="Print each frame as it is made, a JSON line on stdout: t (s), the 16 "
+                   "markers (m), extrapolated.")
 @click.option("--rig", "rig_path", type=click.Path(dir_okay=False),
               help="Rig cache to reuse or write (see lipanim bind).")
 def stream_receive_command(config, host, port, token, mesh_path, markers_path, model_units,
-                           outputs, fps, once, rig_path):
+                           outputs, fps, once, jsonl, rig_path):
     """Listen for senders; interpolate, deform and write each one's point caches."""
     from dataclasses import replace
 
     from lipanim.rigging import resolve_model, rig_for
     from lipanim.stream import receive
 
+    if not outputs and not jsonl:
+        raise InputError("nothing to write: give --out FILE (.usd, .glb, .npz), --jsonl or both")
     config = replace(config, animate=override(config.animate, fps=fps),
                      stream=override(config.stream, host=host, port=port, token=token))
     model = resolve_model(config, mesh_path, markers_path, model_units)
     rig = rig_for(model, config, cache=Path(rig_path) if rig_path else None)
+    def print_frame(t, markers, extrapolated):
+        click.echo(json.dumps({"t": t, "markers": np.round(markers, 7).tolist(),
+                               "extrapolated": extrapolated}, separators=(",", ":")))
+        sys.stdout.flush()
+
     receive(model, config, list(outputs), host=config.stream.host, port=config.stream.port,
-            once=once, rig=rig)
+            sessions=1 if once else None, rig=rig, on_frame=print_frame if jsonl else None)
 
 
 @command(cli, "config")

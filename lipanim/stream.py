@@ -177,9 +177,11 @@ class LiveSession:
     ``markers`` (N, 16, 3) m and ``extrapolated`` (N,) are the frames made so far.
     """
 
-    def __init__(self, rest_markers: np.ndarray, settings: PlaybackSettings, *, now: float):
+    def __init__(self, rest_markers: np.ndarray, settings: PlaybackSettings, *, now: float,
+                 on_frame=None):
         self.rest_markers = np.asarray(rest_markers, dtype=np.float64)
         self.settings = settings
+        self.on_frame = on_frame  # called with (t, markers (16, 3), extrapolated) per frame
         self.hello: protocol.Hello | None = None
         self.keys: list[protocol.Key] = []
         self.closing: str | None = None
@@ -309,6 +311,8 @@ class LiveSession:
             self._markers.append(markers)
             self._extrapolated.append(extrapolated)
             self._made.append(now)
+            if self.on_frame is not None:
+                self.on_frame(t, markers, extrapolated)
             made += 1
         return made
 
@@ -540,11 +544,12 @@ def _open_source(source: str):
 
 
 def receive(model, config: Config, outputs: list, *, host: str, port: int,
-            once: bool = False, rig=None, on_listening=None) -> int:
+            sessions: int | None = None, rig=None, on_listening=None, on_frame=None) -> int:
     """Listen on ``host``:``port`` and play each sender's keys in turn; when a sender says
     bye or vanishes, write its point caches to ``outputs`` (the n-th session's files get
-    "-n" before the suffix). Returns the number of sessions played; ``once``: stop after
-    the first. ``on_listening(port)`` is called once the socket listens.
+    "-n" before the suffix). Returns the number of sessions played; stops after
+    ``sessions`` of them (None: never). ``on_listening(port)`` is called once the socket
+    listens, ``on_frame(t, markers, extrapolated)`` for each frame as it is made.
     """
     from lipanim import animate, export
     from lipanim.rigging import rig_for
@@ -572,7 +577,7 @@ def receive(model, config: Config, outputs: list, *, host: str, port: int,
                 where = _address(*peer[:2])
                 with connection:
                     try:
-                        session = _serve(connection, where, model, settings)
+                        session = _serve(connection, where, model, settings, on_frame)
                     except Exception as e:  # a bug must not take the receiver down
                         log.error("%s: dropped after an internal error: %r", where, e)
                         continue
@@ -581,18 +586,25 @@ def receive(model, config: Config, outputs: list, *, host: str, port: int,
                         log.warning("%s: one frame played; nothing written", where)
                     continue
                 played += 1
-                cache = animate.point_cache(model, rig, session.times, session.markers,
-                                            config, settings.fps)
-                try:
-                    written = [export.write(_numbered(out, played), cache) for out in outputs]
-                    log.info("wrote %s", ", ".join(str(p) for p in written))
-                except (OSError, InputError) as e:
-                    log.error("could not write session %d: %s", played, e)
-                if once:
+                if outputs:
+                    _write(animate.point_cache(model, rig, session.times, session.markers,
+                                               config, settings.fps), outputs, played)
+                if played == sessions:
                     break
         except KeyboardInterrupt:
             log.info("stopped")
     return played
+
+
+def _write(cache, outputs: list, session: int) -> None:
+    """The ``session``-th sender's point caches; a failure is logged (the receiver goes on)."""
+    from lipanim import export
+
+    try:
+        written = [export.write(_numbered(out, session), cache) for out in outputs]
+        log.info("wrote %s", ", ".join(str(p) for p in written))
+    except (OSError, InputError) as e:
+        log.error("could not write session %d: %s", session, e)
 
 
 def _numbered(path, n: int) -> Path:
@@ -600,10 +612,12 @@ def _numbered(path, n: int) -> Path:
     return path if n == 1 else path.with_name(f"{path.stem}-{n}{path.suffix}")
 
 
-def _serve(connection: socket.socket, peer: str, model, settings: PlaybackSettings):
+def _serve(connection: socket.socket, peer: str, model, settings: PlaybackSettings,
+           on_frame=None):
     """Play one connection until bye, silence, a broken stream or the peer vanishing."""
     log.info("%s connected", peer)
-    session = LiveSession(model.rest_markers, settings, now=time.monotonic())
+    session = LiveSession(model.rest_markers, settings, now=time.monotonic(),
+                          on_frame=on_frame)
     decoder = protocol.Decoder()
     connection.setblocking(False)
     ending, report_at = None, time.monotonic() + STATUS_EVERY

@@ -40,10 +40,12 @@ def template():
 
 
 def _start_receiver(tmp_path, *args):
-    """`lipanim stream receive --port 0 ARGS` in a subprocess; returns (process, port)."""
-    process = subprocess.Popen(
-        [sys.executable, "-m", "lipanim", "stream", "receive", "--port", "0", *map(str, args)],
-        stderr=subprocess.PIPE, text=True, cwd=tmp_path)
+    """`lipanim stream receive --port 0 ARGS` in a subprocess (stdout to tmp_path /
+    "stdout.txt"); returns (process, port)."""
+    with open(tmp_path / "stdout.txt", "w") as stdout:
+        process = subprocess.Popen(
+            [sys.executable, "-m", "lipanim", "stream", "receive", "--port", "0",
+             *map(str, args)], stdout=stdout, stderr=subprocess.PIPE, text=True, cwd=tmp_path)
     lines = []
     for line in process.stderr:
         lines.append(line)
@@ -90,7 +92,7 @@ def test_a_sample_session_streamed_live_matches_the_truth_and_the_keys_sent(run,
     calibrated = run("calibrate", CLEAN / "video.mp4", "-o", tmp_path / "camera.json")
     assert calibrated.exit_code == 0, calibrated.stderr
     receiver, port = _start_receiver(tmp_path, "--once", "--out", "live.usd", "--out",
-                                     "live.npz")
+                                     "live.npz", "--jsonl")
     try:
         sent = run("stream", "send", CLEAN / "video.mp4", "--port", port, "--fast",
                    "--camera", tmp_path / "camera.json", "--keys-out", tmp_path / "sent.json")
@@ -115,6 +117,11 @@ def test_a_sample_session_streamed_live_matches_the_truth_and_the_keys_sent(run,
     target = np.array([truth[i]["points3d"] for i in frames])
     error_mm = 1000 * np.linalg.norm(live["markers"] - target, axis=-1)
     assert error_mm.mean() < 0.65 and frames[0] < 30 and frames[-1] == 299
+    # --jsonl: the same frames, printed as they were made
+    printed = [json.loads(line) for line in (tmp_path / "stdout.txt").read_text().splitlines()]
+    np.testing.assert_allclose([f["t"] for f in printed], live["times"], atol=1e-12)
+    np.testing.assert_allclose([f["markers"] for f in printed], live["markers"], atol=1e-7)
+    assert not any(f["extrapolated"] for f in printed)
     usd = load_animation(tmp_path / "live.usd")
     assert usd.points.shape == (len(frames), 53349, 3)
     np.testing.assert_allclose(usd.markers, live["markers"], atol=1e-6)
@@ -143,7 +150,7 @@ def test_the_receiver_outlives_bad_peers_and_plays_the_next_sender(template, tmp
 
     def serve():
         played.append(receive(model, config, [tmp_path / "live.npz"], host="127.0.0.1",
-                              port=0, once=True, rig=rig,
+                              port=0, sessions=2, rig=rig,
                               on_listening=lambda p: (ports.append(p), listening.set())))
 
     thread = threading.Thread(target=serve, daemon=True)
@@ -174,21 +181,26 @@ def test_the_receiver_outlives_bad_peers_and_plays_the_next_sender(template, tmp
     for t, x in zip(times, motion, strict=True):
         keys += sampler.push(t, x, np.ones(16, bool))
     keys += sampler.finish()
-    with _connect(port) as peer:
-        peer.sendall(hello)
-        for i, key in enumerate(keys):
-            peer.sendall(protocol.encode(protocol.key_message(i, key.t, key.points,
-                                                              key.velocities, key.valid)))
-            peer.sendall(protocol.encode({"type": "key", "seq": i}))  # junk between keys
-        peer.sendall(protocol.encode(protocol.BYE))
-        thread.join(30)
-    assert not thread.is_alive() and played == [1]
-    live = np.load(tmp_path / "live.npz")
-    key_t = np.array([k.t for k in keys])
-    expected = interp.interpolate(key_t, np.stack([k.points for k in keys]),
-                                  np.stack([k.velocities for k in keys]), live["times"])
-    np.testing.assert_allclose(live["markers"], expected, atol=1e-12)
-    assert live["times"][-1] == pytest.approx(times[-1])
+    for n in (1, 2):  # two senders in turn
+        with _connect(port) as peer:
+            peer.sendall(hello)
+            for i, key in enumerate(keys[:len(keys) // n]):
+                peer.sendall(protocol.encode(protocol.key_message(i, key.t, key.points,
+                                                                  key.velocities, key.valid)))
+                peer.sendall(protocol.encode({"type": "key", "seq": i}))  # junk between keys
+            peer.sendall(protocol.encode(protocol.BYE))
+            assert _closed_by_peer(peer)
+    thread.join(30)
+    assert not thread.is_alive() and played == [2]
+    for name, count in (("live.npz", len(keys)), ("live-2.npz", len(keys) // 2)):
+        live = np.load(tmp_path / name)
+        key_t = np.array([k.t for k in keys[:count]])
+        expected = interp.interpolate(key_t, np.stack([k.points for k in keys[:count]]),
+                                      np.stack([k.velocities for k in keys[:count]]),
+                                      live["times"])
+        np.testing.assert_allclose(live["markers"], expected, atol=1e-12)
+        assert live["times"][-1] == pytest.approx(key_t[-1])
+    assert live["times"][-1] < times[-1] - 0.5
 
 
 def _one_line_error(result):
@@ -233,6 +245,7 @@ def test_a_receiver_that_refuses_the_sender_stops_it_with_an_error(run, tmp_path
 
 
 def test_the_receiver_refuses_bad_options(run, tmp_path):
+    assert "nothing to write" in _one_line_error(run("stream", "receive"))
     assert "nope.txt" in _one_line_error(run("stream", "receive", "--out", "nope.txt"))
     assert "missing/live.usd" in _one_line_error(
         run("stream", "receive", "--out", tmp_path / "missing" / "live.usd"))
