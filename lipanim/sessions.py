@@ -2,8 +2,9 @@
 
 For a session folder (``lipanim.session.Session``): track the video, evaluate the tracks,
 animate the face model from them (camera intrinsics from camera.json, pose by solvePnP),
-compare the lifted and interpolated 3D markers and the deformed mesh with the truth, and
-optionally render the side-by-side preview.
+compare the lifted and interpolated 3D markers and the deformed mesh with the truth, stream
+the video through live mode over TCP on this machine and compare what the receiver played,
+and optionally render the side-by-side preview.
 """
 
 import logging
@@ -28,8 +29,10 @@ log = logging.getLogger("lipanim")
 
 
 def run_session(session: Session, out_dir: Path, model: FaceModel, config: Config, *,
-                outputs=("lips.usd", "lips.glb", "lips.npz"), preview: bool = True) -> dict:
-    """Every stage on ``session``, outputs in ``out_dir``; returns the errors per stage."""
+                outputs=("lips.usd", "lips.glb", "lips.npz"), preview: bool = True,
+                live: bool = True) -> dict:
+    """Every stage on ``session``, outputs in ``out_dir``; returns the errors per stage.
+    ``live``: also stream the video over TCP on this machine (:func:`stream_session`)."""
     session.check()
     out_dir.mkdir(parents=True, exist_ok=True)
     truth = session.load_truth()
@@ -64,6 +67,10 @@ def run_session(session: Session, out_dir: Path, model: FaceModel, config: Confi
     report["mesh"] = quality.point_error_mm(cache.points[ia][:, rig.moving],
                                             true_mesh[:, rig.moving])
     report["animate_seconds"] = time.perf_counter() - started
+    if live:
+        report["live"] = stream_session(session, out_dir, model, config, motion.pose, rig,
+                                        truth)
+        report["outputs"]["live"] = report["live"].pop("output")
 
     if preview:
         from lipanim.animation import load_animation
@@ -77,6 +84,45 @@ def run_session(session: Session, out_dir: Path, model: FaceModel, config: Confi
                           ring=config.muscle.ring, progress=True)
             report["outputs"]["preview"] = str(path)
     return report
+
+
+def stream_session(session: Session, out_dir: Path, model: FaceModel, config: Config,
+                   pose, rig, truth) -> dict:
+    """The session's video through live mode on this machine: `stream receive` (a thread,
+    on a free port of 127.0.0.1) and `stream send --fast` with the camera pose ``pose``
+    that `animate` found (written as out_dir/camera.json, as `lipanim calibrate` would);
+    the frames played against the truth."""
+    import threading
+
+    from lipanim.formats import CameraFile, camera_json
+    from lipanim.stream import receive, send
+
+    started = time.perf_counter()
+    camera = write_atomic(out_dir / "camera.json", camera_json(CameraFile(
+        image_size=session.load_camera().image_size, K=pose.K, dist=pose.dist, R=pose.R,
+        t=pose.t)))
+    output = out_dir / "live.npz"
+    output.unlink(missing_ok=True)
+    ports, stop, listening = [], threading.Event(), threading.Event()
+    receiver = threading.Thread(target=receive, daemon=True, args=(model, config, [output]),
+                                kwargs=dict(host="127.0.0.1", port=0, sessions=1, rig=rig,
+                                            stop=stop, on_listening=lambda port: (
+                                                ports.append(port), listening.set())))
+    receiver.start()
+    try:
+        if not listening.wait(30):
+            raise RuntimeError("the live-mode receiver did not start")
+        keys = send(str(session.video_path), model, config, host="127.0.0.1", port=ports[0],
+                    camera_path=camera, realtime=False)
+        receiver.join(60)
+    finally:
+        stop.set()
+    with np.load(output) as played:
+        times, markers = played["times"], played["markers"]
+    ia, ib = quality.matched(times, truth.times, tolerance=0.25 / truth.fps)
+    return {"keys": keys, "frames": len(times), "output": str(output),
+            "seconds": time.perf_counter() - started,
+            **quality.point_error_mm(markers[ia], truth.points3d[ib])}
 
 
 def report_lines(report: dict) -> list[str]:
@@ -99,6 +145,10 @@ def report_lines(report: dict) -> list[str]:
         f"  interp  3D markers at output frames: {mm(interp_)}",
         f"  mesh    deformed vertices vs the truth's deformation: {mm(mesh)}",
     ]
+    if "live" in report:
+        live = report["live"]
+        lines.append(f"  live    stream send -> receive over TCP: {live['keys']} keys, "
+                     f"{live['frames']} frames, 3D markers {mm(live)} ({live['seconds']:.1f} s)")
     lines += [f"  output  {name}: {path}" for name, path in report["outputs"].items()]
     return lines
 
@@ -113,6 +163,7 @@ METRICS = {  # name in thresholds.yaml -> (report section, key)
     "interp_mean_mm": ("interp", "mean_mm"),
     "interp_max_mm": ("interp", "max_mm"),
     "mesh_mean_mm": ("mesh", "mean_mm"),
+    "live_mean_mm": ("live", "mean_mm"),
 }
 
 

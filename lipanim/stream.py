@@ -544,12 +544,14 @@ def _open_source(source: str):
 
 
 def receive(model, config: Config, outputs: list, *, host: str, port: int,
-            sessions: int | None = None, rig=None, on_listening=None, on_frame=None) -> int:
+            sessions: int | None = None, rig=None, on_listening=None, on_frame=None,
+            stop=None) -> int:
     """Listen on ``host``:``port`` and play each sender's keys in turn; when a sender says
     bye or vanishes, write its point caches to ``outputs`` (the n-th session's files get
     "-n" before the suffix). Returns the number of sessions played; stops after
     ``sessions`` of them (None: never). ``on_listening(port)`` is called once the socket
-    listens, ``on_frame(t, markers, extrapolated)`` for each frame as it is made.
+    listens, ``on_frame(t, markers, extrapolated)`` for each frame as it is made; ``stop``
+    (a threading.Event) ends it between senders.
     """
     from lipanim import animate, export
     from lipanim.rigging import rig_for
@@ -571,9 +573,13 @@ def receive(model, config: Config, outputs: list, *, host: str, port: int,
         log.info("listening on %s (stop with Ctrl-C)", _address(host, bound))
         if on_listening is not None:
             on_listening(bound)
+        server.settimeout(0.2)
         try:
-            while True:
-                connection, peer = server.accept()
+            while stop is None or not stop.is_set():
+                try:
+                    connection, peer = server.accept()
+                except TimeoutError:
+                    continue
                 where = _address(*peer[:2])
                 with connection:
                     try:

@@ -30,9 +30,10 @@ def test_demo_runs_every_stage_and_reports_errors(run, short_session, tmp_path):
     result = run("demo", "--session", short_session, "--out", out)
     assert result.exit_code == 0, result.stderr
     text = result.stdout
-    for stage in ("track", "camera", "lift", "interp", "mesh"):
+    for stage in ("track", "camera", "lift", "interp", "mesh", "live"):
         assert f"  {stage} " in text
-    for name in ("tracks.json", "lips.usd", "lips.glb", "lips.npz", "preview.mp4"):
+    for name in ("tracks.json", "lips.usd", "lips.glb", "lips.npz", "preview.mp4",
+                 "camera.json", "live.npz"):
         assert (out / name).stat().st_size > 0
     with av.open(str(out / "preview.mp4")) as video:
         stream = video.streams.video[0]
@@ -40,6 +41,8 @@ def test_demo_runs_every_stage_and_reports_errors(run, short_session, tmp_path):
         assert stream.width == 3 * 640  # video | model | synthesised
     interp_mm = float(text.split("  interp ")[1].split("output frames: ")[1].split(" mm")[0])
     assert interp_mm < 5.0
+    live_mm = float(text.split("  live ")[1].split("3D markers ")[1].split(" mm")[0])
+    assert live_mm < 5.0
 
 
 def test_regress_passes_on_the_clean_session_and_flags_a_regression(run, tmp_path):

@@ -2,7 +2,8 @@
 # 1.25x what the pipeline measured when the limit was set (2026-12-13, session 2: sessions
 # regenerated with stickers centred on their markers and the jaw opening down and back;
 # session 3: tracking limits tightened, hard's first frames tracked with the shape model;
-# session 4: overlapping pairs refitted every frame, clean and hard tightened).
+# session 4: overlapping pairs refitted every frame, clean and hard tightened;
+# session 5: live_mean_mm, the session streamed over TCP on this machine).
 # Tighten as stages improve; a value above its limit is a regression (exit code 1).
 clean:
   track_rmse_px: 0.3
@@ -11,6 +12,7 @@ clean:
   interp_mean_mm: 0.69
   interp_max_mm: 7.1
   mesh_mean_mm: 0.28
+  live_mean_mm: 0.63
 noisy:
   track_rmse_px: 0.45
   identity_swaps: 1
@@ -18,6 +20,7 @@ noisy:
   interp_mean_mm: 0.61
   interp_max_mm: 8.5  # session 4: 6.8 (tracks from frame 0: keys 2 frames earlier, a fast lip between two)
   mesh_mean_mm: 0.25
+  live_mean_mm: 0.62
 hard:
   track_rmse_px: 0.55
   identity_swaps: 1
@@ -25,3 +28,4 @@ hard:
   interp_mean_mm: 1.42
   interp_max_mm: 16.4
   mesh_mean_mm: 0.55
+  live_mean_mm: 1.35
