@@ -1,13 +1,13 @@
 """Point caches of an animated face: USD, glTF binary (.glb) and NPZ (SPEC §6).
 
-Every exporter takes a ``PointCache`` and returns what to write; ``write`` picks the
-exporter by extension and writes atomically. Arrays (metres, model space, SPEC §2):
-``times`` (T,) s, ``faces`` (F, 3), ``markers`` (T, 16, 3), ``nodes`` (T, 160, 3), and the
-linear deformation that gives the face's vertices (T, V, 3) float32 from the markers:
-``rest`` (V, 3), ``rest_markers`` (16, 3), ``moving`` (M,) / ``weights`` (M, 16) of the rig.
-The vertices are computed :data:`CHUNK` frames at a time as they are written, so minutes
-of animation never hold T × V points in memory twice (the glTF file stores the basis
-itself, as morph targets).
+Every exporter takes a ``PointCache`` and makes a file's bytes, stage or contents;
+``write`` picks the exporter by extension and writes atomically. Arrays (metres, model
+space, SPEC §2): ``times`` (T,) s, ``faces`` (F, 3), ``markers`` (T, 16, 3), ``nodes``
+(T, 160, 3), and the linear deformation that gives the face's vertices (T, V, 3) float32
+from the markers: ``rest`` (V, 3), ``rest_markers`` (16, 3), ``moving`` (M,) / ``weights``
+(M, 16) of the rig. The vertices are computed :data:`CHUNK` frames at a time as they are
+written, so minutes of animation never hold T × V points in memory twice (the glTF file
+stores the basis itself, as morph targets).
 """
 
 import json

@@ -8,13 +8,13 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from lipanim import animate, deform, export
+from lipanim import animate, deform, export, lift
 from lipanim.config import Config
 from lipanim.errors import InputError, in_file
 from lipanim.face import FaceModel
 from lipanim.files import read_json
 from lipanim.formats import CameraFile, load_camera, load_keys, load_tracks
-from lipanim.lift import Pose, intrinsics_from_fov
+from lipanim.lift import intrinsics_from_fov
 from lipanim.rigging import rig_for
 
 log = logging.getLogger("lipanim")
@@ -83,13 +83,12 @@ def intrinsics(camera_path, image_size: tuple[int, int], fov_deg: float):
 
 
 def calibrate_video(video_path, model: FaceModel, config: Config, *, camera_path=None,
-                    progress: bool = False) -> tuple[CameraFile, Pose]:
+                    progress: bool = False) -> tuple[CameraFile, lift.Pose]:
     """The helmet camera's pose against the model, from a video that starts at rest: the
     markers tracked, solvePnP on the frame of the first 30 (from the first with most of the
     outer contour) that the rest markers fit best, as `animate` does. Intrinsics from
     ``camera_path`` (its pose, if any, is ignored), else a centred pinhole of
     ``animate.fov_deg``."""
-    from lipanim import lift
     from lipanim.track import track_video
 
     tracks = track_video(video_path, config.track, progress=progress)
