@@ -61,6 +61,16 @@ def check_suffix(path) -> str:
     return suffix
 
 
+def check_outputs(paths) -> None:
+    """InputError unless lipanim can write every one of ``paths`` (type and folder), checked
+    before any work is done."""
+    for path in paths:
+        check_suffix(path)
+        folder = Path(path).parent
+        if str(folder) and not folder.is_dir():
+            raise in_file(path, f"output folder {folder} does not exist")
+
+
 def write(path, cache: PointCache) -> Path:
     """Write ``cache`` to ``path`` (type by extension), atomically."""
     suffix = check_suffix(path)

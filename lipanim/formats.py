@@ -286,8 +286,9 @@ class CameraFile:
     posed: bool = True
 
 
-def load_camera(path: str | Path) -> CameraFile:
-    """Read and validate a ``camera.json`` file."""
+def load_camera(path: str | Path, image_size: tuple[int, int] | None = None) -> CameraFile:
+    """Read and validate a ``camera.json`` file; with ``image_size`` (w, h) px, it must be
+    the camera's (that of the video it is used with)."""
     data = read_json(path)
     if not isinstance(data, dict) or data.get("format") != CAMERA_FORMAT:
         raise in_file(path, f"format must be {CAMERA_FORMAT!r}")
@@ -305,6 +306,9 @@ def load_camera(path: str | Path) -> CameraFile:
         raise in_file(path, "dist must be 0, 4, 5, 8, 12 or 14 OpenCV coefficients")
     R = _points(path, data.get("R", np.eye(3).tolist()), (3, 3), "file", "R")
     t = _points(path, data.get("t", [0.0, 0.0, 0.0]), (3,), "file", "t")
+    if image_size is not None and tuple(size) != tuple(image_size):
+        raise in_file(path, f"image size {tuple(size)} differs from the video's "
+                            f"{tuple(image_size)}")
     return CameraFile(image_size=(size[0], size[1]), K=K, dist=dist, R=R, t=t,
                       posed="R" in data and "t" in data)
 

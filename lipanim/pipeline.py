@@ -37,10 +37,7 @@ def animate_file(input_path, model: FaceModel, config: Config, outputs: list, *,
     started = time.perf_counter()
     if not outputs:
         raise InputError("give at least one --out FILE (.usd, .usda, .usdc, .glb or .npz)")
-    for out in outputs:
-        export.check_suffix(out)
-        if not Path(out).parent.is_dir() and str(Path(out).parent):
-            raise in_file(out, f"output folder {Path(out).parent} does not exist")
+    export.check_outputs(outputs)
     data = read_json(input_path)
     kind = data.get("format") if isinstance(data, dict) else None
     if kind not in ("lipanim.keys", "lipanim.tracks"):
@@ -75,10 +72,7 @@ def intrinsics(camera_path, image_size: tuple[int, int], fov_deg: float):
     size must be ``image_size``), else a centred pinhole of ``fov_deg``."""
     if not camera_path:
         return intrinsics_from_fov(image_size, fov_deg), None
-    camera = load_camera(camera_path)
-    if camera.image_size != tuple(image_size):
-        raise in_file(camera_path, f"image size {camera.image_size} differs from the "
-                                   f"video's {tuple(image_size)}")
+    camera = load_camera(camera_path, image_size)
     return camera.K, camera.dist
 
 

@@ -384,10 +384,7 @@ def send(source: str, model, config: Config, *, host: str, port: int, camera_pat
 
     check_port(port)
     frames, info, stamps = _open_source(source)
-    camera = load_camera(camera_path) if camera_path else None
-    if camera is not None and camera.image_size != (info.width, info.height):
-        raise in_file(camera_path, f"image size {camera.image_size} differs from the "
-                                   f"video's {(info.width, info.height)}")
+    camera = load_camera(camera_path, (info.width, info.height)) if camera_path else None
     where = _address(host, port)
     sent: list[LiveKey] = []
     started = time.monotonic()
@@ -557,10 +554,7 @@ def receive(model, config: Config, outputs: list, *, host: str, port: int,
     from lipanim.rigging import rig_for
 
     check_port(port)
-    for out in outputs:
-        export.check_suffix(out)
-        if not Path(out).parent.is_dir() and str(Path(out).parent):
-            raise in_file(out, f"output folder {Path(out).parent} does not exist")
+    export.check_outputs(outputs)
     settings = playback_settings(config)
     rig = rig or rig_for(model, config)
     try:

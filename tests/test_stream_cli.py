@@ -249,6 +249,12 @@ def test_the_receiver_refuses_bad_options(run, tmp_path):
     assert "nope.txt" in _one_line_error(run("stream", "receive", "--out", "nope.txt"))
     assert "missing/live.usd" in _one_line_error(
         run("stream", "receive", "--out", tmp_path / "missing" / "live.usd"))
+    config = tmp_path / "slack.yaml"
+    config.write_text("stream:\n  slack: -0.1\n")
+    assert "stream.slack must be >= 0" in _one_line_error(
+        run("stream", "receive", "--out", tmp_path / "a.npz", "--config", config))
+    assert "port 70000 is outside" in _one_line_error(
+        run("stream", "receive", "--out", tmp_path / "a.npz", "--port", 70000))
     with socket.socket() as busy:
         busy.bind(("127.0.0.1", 0))
         busy.listen()
