@@ -37,11 +37,12 @@ Per frame:
    corner outside its outer one), sits within 1.3 radii of another found marker (one
    sticker mostly over the other: which is which cannot be told), moves with the other lip,
    overlaps where a lost marker should be, comes back from a loss while its partner in
-   the other layer of its lip is missing, or is one of a row that may sit on the next row's
-   stickers (its own show one layer back, that row lost). A lost marker whose partner
-   (corner pair, column pair) is found next to an unclaimed blob takes that blob, the two
-   ordered as the contour orders them; one merged into its partner's blob is fitted out of
-   it (:func:`fit_overlapping_pair`).
+   the other layer of its lip is missing, sits on a blob over twice its size while a
+   partner it touches is lost (it may have taken the partner's sticker), or is one of a row
+   that may sit on the next row's stickers (its own show one layer back, that row lost).
+   A lost marker whose partner (corner pair, column pair) is found next to an unclaimed
+   blob takes that blob, the two ordered as the contour orders them; one merged into its
+   partner's blob is fitted out of it (:func:`fit_overlapping_pair`).
 6. **Shapes**: a sticker seen whole and apart updates its ellipse; in every frame where the
    two of a pair overlap, both are fitted to their union.
 
@@ -82,6 +83,7 @@ _FAR = 1e12
 OVERLAP_FRACTION = 0.8  # found and lost stickers nearer than this × their semi-axes: unsure
 STILL_RADII = 4.0  # the labelled frame's stickers moved under this × their radius a frame
 MERGED_AREA = 1.5  # a blob of this times a sticker's usual area is two stickers merged
+BIG_BLOB = 2.0  # a found marker whose partner is lost, on a blob of this × its area: unsure
 BACKWARD_AFTER = 60  # frames tracked forward before the ones before the first good frame
 DEFAULTS = TrackConfig()
 log = logging.getLogger("lipanim")
@@ -307,6 +309,7 @@ class _Tracker:
             ok &= ~_alone_in_its_column(ok, seen)
             ok &= ~self._over_a_lost_one(est, pred, ok)
             ok &= ~self._shifted_a_row(est, ok, blobs)
+            ok &= ~self._on_a_partners_blob(est, ok, blobs)
         if clean is None and not ok.all():
             est, area, peak, ok = self._complete_pairs(frame, blobs, pred, est, area, peak,
                                                        ok)
@@ -357,6 +360,26 @@ class _Tracker:
         d = np.linalg.norm(est[:, None] - pred[None], axis=-1)  # found j to lost k
         over = (d < OVERLAP_FRACTION * (semi[:, None] + semi[None])) & ok[:, None] & ~ok[None]
         return over.any(axis=1)
+
+    def _on_a_partners_blob(self, est: np.ndarray, ok: np.ndarray, blobs: Blobs) -> np.ndarray:
+        """(16,) bool: found markers whose pair partner (:data:`_PAIRS`) is lost and whose blob
+        (the one nearest, within a radius) is over :data:`BIG_BLOB` times their usual area:
+        they may sit on the partner's sticker (an inner corner's sliver, its outer sticker
+        beside it three times its size, in fast speech), or on both merged (the centre pulled
+        to the other). On the stress sessions and the other face in fast speech this takes
+        the identity swaps from 10 to 3 (``make stress``)."""
+        drop = np.zeros(N_MARKERS, dtype=bool)
+        if len(blobs.centres) == 0 or ok.all():
+            return drop
+        d = np.linalg.norm(est[:, None] - blobs.centres[None], axis=-1)  # (16, N)
+        nearest = d.argmin(axis=1)
+        big = (d[np.arange(N_MARKERS), nearest] < self.radius) \
+            & (blobs.areas[nearest] > BIG_BLOB * self.ref_area)
+        for a, b, _ in _PAIRS:
+            for mine, other in ((a, b), (b, a)):
+                if ok[mine] and not ok[other] and big[mine]:
+                    drop[mine] = True
+        return drop
 
     def _shifted_a_row(self, est: np.ndarray, ok: np.ndarray, blobs: Blobs) -> np.ndarray:
         """(16,) bool: found markers of a row that may have taken the next row's stickers.

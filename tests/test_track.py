@@ -94,6 +94,31 @@ def test_a_found_sticker_over_a_lost_ones_place_is_not_trusted():
     assert not tr._Tracker._over_a_lost_one(tracker, est, pred, ok).any()
 
 
+def test_a_marker_on_a_blob_twice_its_size_beside_a_lost_partner_is_not_trusted():
+    """An inner corner's small sticker beside its outer one, three times its area: with the
+    outer corner lost, an inner corner found on the outer's blob (or on both merged) may
+    have taken it, and is reported lost. With the partner found, or on a blob its own
+    size, it stays."""
+    from types import SimpleNamespace
+
+    truth = mouth_motion(1, seed=3)[0]
+    areas = np.full(16, 100.0)
+    areas[[8, 12]] = 35.0  # inner corners: slivers
+    tracker = SimpleNamespace(radius=6.0, ref_area=areas)
+    blobs = st.Blobs(centres=truth.copy(), areas=areas.copy())
+    ok = np.ones(16, dtype=bool)
+    ok[0] = False  # outer_0 lost ...
+    est = truth.copy()
+    est[8] = truth[0] + [0.5, 0.0]  # ... and inner_0 found on outer_0's sticker
+    drop = tr._Tracker._on_a_partners_blob(tracker, est, ok, blobs)
+    assert list(np.flatnonzero(drop)) == [8]
+    est[8] = truth[8]  # on its own sliver: kept
+    assert not tr._Tracker._on_a_partners_blob(tracker, est, ok, blobs).any()
+    est[8] = truth[0] + [0.5, 0.0]
+    ok[0] = True  # the partner found (elsewhere): the other checks decide
+    assert not tr._Tracker._on_a_partners_blob(tracker, est, ok, blobs).any()
+
+
 def test_a_row_on_the_next_rows_stickers_is_not_trusted():
     """A lower lip snapping up by more than half its thickness against its prediction: its
     inner markers land on its outer stickers, its outer ones are lost. Their own stickers
