@@ -81,7 +81,7 @@ from lipanim.stickers import (
 
 _FAR = 1e12
 OVERLAP_FRACTION = 0.8  # found and lost stickers nearer than this × their semi-axes: unsure
-STILL_RADII = 4.0  # the labelled frame's stickers moved under this × their radius a frame
+STILL_RADII = 2.0  # the labelled frame's stickers moved under this × their radius a frame
 MERGED_AREA = 1.5  # a blob of this times a sticker's usual area is two stickers merged
 BIG_BLOB = 2.0  # a found marker whose partner is lost, on a blob of this × its area: unsure
 BACKWARD_AFTER = 60  # frames tracked forward before the ones before the first good frame
@@ -767,10 +767,14 @@ def _still(blobs: Blobs, before: Blobs) -> bool:
 def _first_good(frames, cfg: TrackConfig):
     """Scan up to cfg.start_frames frames for one with exactly 16 blobs, none of them
     twice the usual size (two stickers touching) — slivers under 15 % of it and strays far
-    from the rest ignored — and the mouth still (:func:`_still`: a sticker moving two
-    diameters a frame is smeared over its own size at a half-frame exposure, and the pieces
-    of such streaks pass for markers, labelled wrongly); failing that, the first such frame,
-    moving or not.
+    from the rest ignored — and the mouth still (:func:`_still`, every sticker within a
+    diameter of where one was the frame before): tracking starts from it both ways with no
+    velocities, and a mouth corner moving 20 px a frame there is predicted standing and takes
+    the inner corner's sticker beside it (the hard session, with two diameters allowed:
+    hidden markers reported over 2 px off 6 → 1, identity swaps on the stress sessions
+    3 → 0). A sticker moving faster is smeared over its own size at a half-frame exposure,
+    and the pieces of such streaks pass for markers, labelled wrongly. Failing that, the
+    first such frame, moving or not.
 
     Returns (buffered frames, index of the good frame, its blobs); raises TrackingError
     (with a hint) when there is none.

@@ -66,8 +66,9 @@ def test_goal_no_swaps(name):
 
 @pytest.mark.parametrize("name", [
     "clean", "noisy",
-    pytest.param("hard", marks=pytest.mark.xfail(reason="goal not reached: 10 of 822 hidden "
-                                                 "markers reported", strict=False)),
+    pytest.param("hard", marks=pytest.mark.xfail(reason="goal not reached: 5 of 822 hidden "
+                                                 "markers reported, half-hidden ones within "
+                                                 "2.3 px", strict=False)),
 ])
 def test_goal_occluded_markers_reported_lost(name):
     assert _result(name)["false_detections"] == 0
