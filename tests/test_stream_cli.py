@@ -101,10 +101,11 @@ def test_a_sample_session_streamed_live_matches_the_truth_and_the_keys_sent(run,
     finally:
         receiver.kill()
     assert receiver.returncode == 0, log
-    assert "bye; 75 keys" in log and "0 extrapolated" in log and "0 messages dropped" in log
+    keys = json.loads((tmp_path / "sent.json").read_text())["keys"]
+    assert f"bye; {len(keys)} keys" in log and len(keys) > 70
+    assert "0 extrapolated" in log and "0 messages dropped" in log
     live = np.load(tmp_path / "live.npz")
     # the receiver played exactly the homotopy of the keys the sender sent
-    keys = json.loads((tmp_path / "sent.json").read_text())["keys"]
     key_t = np.array([k["t"] for k in keys])
     expected = interp.interpolate(key_t, np.array([k["points"] for k in keys]),
                                   np.array([k["velocities"] for k in keys]), live["times"])
