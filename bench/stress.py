@@ -1,12 +1,13 @@
-"""Tracking on 16 short synthetic sessions beyond the sample ones (`make stress`).
+"""Tracking on 22 short synthetic sessions beyond the sample ones (`make stress`).
 
 Each ``bench/stress/NAME.yaml`` overrides the default synth settings: stickers smaller and
 larger, another sticker shade and hue, darker skin, dim light, the camera nearer, farther and
 to the side, heavy noise, motion blur in fast speech, the MediaPipe face with noise and blur,
-occlusion with extreme shapes. They stand in for videos from other generators (issue 5's
-acceptance). Sessions are made once with ``lipanim synth`` into ``bench/out/stress/NAME`` (made
-again when their settings change; 5 s each, ~15 min for all on 2 cores), then tracked and
-scored against their truth; the table goes to stdout and ``bench/out/stress.md``.
+occlusion with extreme shapes; ``*_s2.yaml`` are six of those again with other seeds (held out
+while session 6 changed the tracker). They stand in for videos from other generators (issue
+5's acceptance). Sessions are made once with ``lipanim synth`` into ``bench/out/stress/NAME``
+(made again when their settings change; 5 s each, ~20 min for all on 2 cores), then tracked
+and scored against their truth; the table goes to stdout and ``bench/out/stress.md``.
 """
 
 import subprocess

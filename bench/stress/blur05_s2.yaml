@@ -1,0 +1,5 @@
+synth:
+  duration: 5.0
+  fast: true
+  blur: true
+  seed: 921470

@@ -1,0 +1,6 @@
+synth:
+  duration: 5.0
+  fast: true
+  extreme: true
+  occlusion: true
+  seed: 928844
