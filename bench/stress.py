@@ -56,8 +56,7 @@ def main() -> list[str]:
         truth = load_truth(folder / "truth.json")
         frames = list(video.read_frames(folder / "video.mp4"))
         settings = ", ".join(line.strip() for line in config.read_text().splitlines()
-                             if line.startswith("  ") and "duration" not in line
-                             and "seed" not in line)
+                             if line.startswith("  ") and "duration" not in line)
         try:
             points, _ = tr.track(frames)
         except tr.TrackingError as e:
