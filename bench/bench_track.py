@@ -65,7 +65,8 @@ def _rendered_sessions():
     another face: MediaPipe's canonical mesh (468 vertices), its own camera distance and
     sticker size in pixels, sensor noise, another seed; the same face in fast speech with
     motion blur, flicker and noise; the clean session rendered again with lossless H.264
-    (crf 0). Made once in bench/out and kept."""
+    (crf 0) and at crf 23 (x264's default, 225 kbit/s: the shipped clean session until session
+    6). Made once in bench/out and kept."""
     found = []
     for name in ("clean", "noisy", "hard"):
         folder = ROOT / "data" / "sample_sessions" / name
@@ -79,13 +80,14 @@ def _rendered_sessions():
     found.append(_made_here("track_mediapipe_fast", "--model", mediapipe, "--duration", 6,
                             "--seed", 21, "--fast", "--blur", "--flicker", "--noise"))
     clean = ROOT / "data" / "sample_sessions" / "clean" / "session.yaml"
-    if clean.exists():  # the clean session without H.264's loss: what the codec costs
-        settings = yaml.safe_load(clean.read_text())
-        settings["synth"]["crf"] = 0
-        OUT.mkdir(exist_ok=True)
-        lossless = OUT / "clean_lossless.yaml"
-        lossless.write_text(yaml.safe_dump(settings))
-        found.append(_made_here("track_clean_lossless", "--config", lossless))
+    if clean.exists():  # the clean session with other H.264 losses: what the codec costs
+        for crf, name in ((0, "clean_lossless"), (23, "clean_crf23")):
+            settings = yaml.safe_load(clean.read_text())
+            settings["synth"]["crf"] = crf
+            OUT.mkdir(exist_ok=True)
+            config = OUT / f"{name}.yaml"
+            config.write_text(yaml.safe_dump(settings))
+            found.append(_made_here(f"track_{name}", "--config", config))
     for folder in found:
         truth = load_truth(folder / "truth.json")
         yield (f"rendered session {folder.relative_to(ROOT)}", folder / "video.mp4",

@@ -5,6 +5,7 @@ import dataclasses
 import itertools
 import json
 import os
+import re
 import socket
 import struct
 import subprocess
@@ -70,7 +71,7 @@ def test_calibrate_finds_the_helmet_cameras_pose(run, tmp_path):
     result = run("calibrate", CLEAN / "video.mp4", "-o", tmp_path / "camera.json",
                  "--camera", tmp_path / "intrinsics.json")
     assert result.exit_code == 0, result.stderr
-    assert "pose on frame 4: 0.0" in result.stderr
+    assert re.search(r"pose on frame \d+: 0\.0\d\d px reprojection", result.stderr)
     camera = json.loads((tmp_path / "camera.json").read_text())
     centre, angle = _pose_error(camera, truth)
     assert centre < 0.3 and angle < 0.1

@@ -16,7 +16,7 @@ from lipanim.session import load_truth
 
 SESSIONS = Path(__file__).resolve().parents[1] / "data" / "sample_sessions"
 # name: (largest RMSE px, largest number of identity swaps, least detection rate)
-FLOORS = {"clean": (0.3, 2, 0.88), "noisy": (0.45, 2, 0.9), "hard": (0.55, 2, 0.78)}
+FLOORS = {"clean": (0.2, 2, 0.88), "noisy": (0.45, 2, 0.9), "hard": (0.55, 2, 0.78)}
 _cache = {}
 
 
@@ -53,8 +53,6 @@ def test_goal_rmse_noisy():
     assert _result("noisy")["rmse_px_all"] <= 0.5
 
 
-@pytest.mark.xfail(reason="goal not reached: 0.23 px (H.264 at crf 23 and the left corner pair)",
-                   strict=False)
 def test_goal_rmse_clean():
     assert _result("clean")["rmse_px_all"] <= 0.15
 

@@ -3,15 +3,16 @@
 # regenerated with stickers centred on their markers and the jaw opening down and back;
 # session 3: tracking limits tightened, hard's first frames tracked with the shape model;
 # session 4: overlapping pairs refitted every frame, clean and hard tightened;
-# session 5: live_mean_mm, the session streamed over TCP on this machine).
+# session 5: live_mean_mm, the session streamed over TCP on this machine;
+# session 6: clean made again at synth.crf 12, 770 kbit/s, from 23: its limits set afresh).
 # Tighten as stages improve; a value above its limit is a regression (exit code 1).
 clean:
-  track_rmse_px: 0.3
+  track_rmse_px: 0.16
   identity_swaps: 1
-  lift_mean_mm: 0.33
-  interp_mean_mm: 0.69
-  interp_max_mm: 7.1
-  mesh_mean_mm: 0.28
+  lift_mean_mm: 0.31
+  interp_mean_mm: 0.6
+  interp_max_mm: 4.4
+  mesh_mean_mm: 0.24
   live_mean_mm: 0.63
 noisy:
   track_rmse_px: 0.45

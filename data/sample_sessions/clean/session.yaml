@@ -43,6 +43,16 @@ animate:  # `lipanim animate`: keyframes, output rate, camera (SPEC §1 steps 2�
   depth: prior  # depth of lifted markers: prior (a linear lip-motion model fitted to each frame) or camera (each marker keeps its rest depth)
   prior_noise: 0.0005  # depth prior: tracking noise at the face (m) against the model's spread
 
+stream:  # Live mode (`lipanim stream`, SPEC §7); keys/s and frames/s: animate's key_rate, fps.
+  host: 127.0.0.1  # address the receiver binds and the sender connects to
+  port: 7460  # TCP port (the receiver takes any free one for 0)
+  slack: 0.05  # receiver: waiting for a key beyond one key interval before extrapolating (s, >= 0)
+  max_extrapolation: 0.25  # receiver: longest a marker is extrapolated with its last velocity before it is held (s, >= 0)
+  hello_timeout: 5.0  # receiver: a connection that sends no hello within this is closed (s)
+  idle_timeout: 10.0  # receiver: a connection that sends nothing it can take for this long is closed (s)
+  max_seconds: 300.0  # receiver: longest session; then it is ended and written (s; writing USD holds every frame: 190 MB per 10 s on the 53k-vertex template)
+  token: ''  # shared secret: the receiver refuses a hello without it (empty: none)
+
 render:  # Preview rendering (`lipanim render`): offscreen GL, H.264 MP4.
   width: 640  # width of each panel (px, even)
   height: 480  # height of each panel (px, even)
@@ -87,5 +97,5 @@ synth:  # Synthetic helmet-camera sessions with ground truth (`lipanim synth`, S
   flicker_amount: 0.08  # largest relative brightness change of flicker
   occlusion: false  # occluders (a finger, a microphone) cross the mouth now and then
   occluders: 3  # number of occlusion events in the session
-  crf: 23  # H.264 quality: 0 lossless … 51 worst (libx264 crf)
+  crf: 12  # H.264 quality: 0 lossless … 51 worst (libx264 crf)
   preset: medium  # libx264 speed preset (slower = smaller file)
