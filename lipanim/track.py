@@ -388,9 +388,12 @@ class _Tracker:
         lower, outer lower. Where a found marker's neighbour in the next row is lost, it
         may sit on that neighbour's sticker (a lip moving more than half its thickness in a
         frame against its prediction: a jaw snapping shut, fast speech with blur): then its
-        own sticker shows one layer back (the two's offset when last seen both), unclaimed
-        or merged into the blob of the row beyond. Where that holds in two columns or all
-        three, those markers are reported lost."""
+        own sticker shows one layer back (the two's offset when last seen both, give or take
+        1.5 radii or 40 % of it: the lip has thickened or thinned since; at 30 % the real lip
+        motion's lower lip, jumping 100 px in a frame, was 0.8 px past it in one column, and
+        its inner markers took the outer stickers: 3 swaps), unclaimed or merged into the
+        blob of the row beyond. Where that holds in two columns or all three, those markers
+        are reported lost."""
         drop = np.zeros(N_MARKERS, dtype=bool)
         c, areas = blobs.centres, blobs.areas
         if len(c) == 0 or ok[_ROWS].all() or not ok[_ROWS].any():
@@ -415,7 +418,7 @@ class _Tracker:
                     back = est[mine] - offset  # its own sticker, if it took theirs
                     gap = np.hypot(c[:, 0] - back[0], c[:, 1] - back[1])
                     j = int(np.argmin(gap))
-                    if gap[j] > max(1.5 * self.radius, 0.3 * np.hypot(*offset)):
+                    if gap[j] > max(1.5 * self.radius, 0.4 * np.hypot(*offset)):
                         continue
                     if owner[j] == -1 or (owner[j] == beyond and beyond >= 0 and areas[j]
                                           >= MERGED_AREA * self.ref_area[beyond]):

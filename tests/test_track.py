@@ -140,6 +140,12 @@ def test_a_row_on_the_next_rows_stickers_is_not_trusted():
                      areas=np.full(16, np.pi * 36.0))
     shifted = tr._Tracker._shifted_a_row(tracker, est, ok, blobs)
     assert list(np.flatnonzero(shifted)) == sorted(inner)
+    # the lip a third thinner than when last seen whole: its own stickers are 11 px (a third
+    # of the layers' offset, past 1.5 radii) from where that offset puts them: still found
+    thinner = st.Blobs(centres=blobs.centres.copy(), areas=blobs.areas)
+    thinner.centres[3:6] = truth[inner] + 0.35 * (truth[outer] - truth[inner])
+    shifted = tr._Tracker._shifted_a_row(tracker, est, ok, thinner)
+    assert list(np.flatnonzero(shifted)) == sorted(inner)
     # lips closed: the inner lower stickers merged into the inner upper ones' blobs
     closed = truth.copy()
     closed[inner] = truth[[9, 10, 11]] + [0.0, 9.0]
