@@ -366,8 +366,9 @@ class _Tracker:
         (the one nearest, within a radius) is over :data:`BIG_BLOB` times their usual area:
         they may sit on the partner's sticker (an inner corner's sliver, its outer sticker
         beside it three times its size, in fast speech), or on both merged (the centre pulled
-        to the other). On the stress sessions and the other face in fast speech this takes
-        the identity swaps from 10 to 3 (``make stress``)."""
+        to the other). With the stiller labelled frame (:func:`_first_good`) and the row
+        check's tolerance (:meth:`_shifted_a_row`) this takes the identity swaps on 30
+        sessions (samples, stress, other face, real motion) from 15 to none (README)."""
         drop = np.zeros(N_MARKERS, dtype=bool)
         if len(blobs.centres) == 0 or ok.all():
             return drop

@@ -65,8 +65,9 @@ def test_goal_no_swaps(name):
 @pytest.mark.parametrize("name", [
     "clean", "noisy",
     pytest.param("hard", marks=pytest.mark.xfail(reason="goal not reached: 5 of 822 hidden "
-                                                 "markers reported, half-hidden ones within "
-                                                 "2.3 px", strict=False)),
+                                                 "markers reported (stickers turned edge-on "
+                                                 "or half behind the other lip, within "
+                                                 "2.3 px)", strict=False)),
 ])
 def test_goal_occluded_markers_reported_lost(name):
     assert _result(name)["false_detections"] == 0
