@@ -33,7 +33,10 @@ STICKER_PULL = 2e-3  # m: stickers drawn this much nearer the camera (along its 
 FINGER_COLOR = (0.80, 0.58, 0.47)  # sRGB: a finger, a little darker than the face
 MIC_COLOR = (0.16, 0.16, 0.18)  # a dark foam microphone
 MAX_DURATION = 3600.0  # s
-MIN_FACING = 0.25  # a sticker seen more edge-on than this cosine (< 25 % of its area) is lost
+# A sticker seen more edge-on than this cosine (under 10 % of its area shows) is hidden. Edge-on
+# is not covered: at cosines 0.1-0.25 the stickers still show 40-60 px² and are placed to
+# 0.3-0.7 px (median; the template and MediaPipe's face), so the truth calls them visible.
+MIN_FACING = 0.1
 
 
 # --- settings ---------------------------------------------------------------------------------

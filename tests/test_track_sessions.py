@@ -1,7 +1,7 @@
 """Tracking on the rendered sample sessions (data/sample_sessions/{clean,noisy,hard}).
 
 Skipped where a session is missing. The floors asserted are what the tracker achieves today;
-the goals of issue 5 that it does not reach yet are the xfail tests at the end.
+the tests named ``test_goal_*`` are issue 5's goals.
 """
 
 from pathlib import Path
@@ -62,12 +62,6 @@ def test_goal_no_swaps(name):
     assert _result(name)["identity_swaps"] == 0
 
 
-@pytest.mark.parametrize("name", [
-    "clean", "noisy",
-    pytest.param("hard", marks=pytest.mark.xfail(reason="goal not reached: 5 of 822 hidden "
-                                                 "markers reported (stickers turned edge-on "
-                                                 "or half behind the other lip, within "
-                                                 "2.3 px)", strict=False)),
-])
+@pytest.mark.parametrize("name", ["clean", "noisy", "hard"])
 def test_goal_occluded_markers_reported_lost(name):
     assert _result(name)["false_detections"] == 0
