@@ -31,7 +31,6 @@ the clean session itself is run the same way for comparison.
 """
 
 import dataclasses
-import hashlib
 import sys
 import time
 from pathlib import Path
@@ -42,6 +41,7 @@ from scipy.interpolate import PchipInterpolator
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from bench_interp import real_motion  # noqa: E402
+from made import generator_digest, is_current, mark_made  # noqa: E402
 
 from lipanim.capture import write_session  # noqa: E402
 from lipanim.config import load_config, override  # noqa: E402
@@ -51,9 +51,6 @@ from lipanim.sessions import run_session  # noqa: E402
 
 OUT = Path(__file__).resolve().parent / "out"
 SESSION = OUT / "real_motion_session"
-KEY_FILE = "bench_key.txt"  # digest of what the rendered session was made from
-PACKAGE = Path(__file__).resolve().parents[1] / "lipanim"
-GENERATOR = ("capture", "render", "synth", "video", "face", "deform")  # modules it renders with
 CLEAN = DATA / "sample_sessions" / "clean"
 DURATION = 10.0  # s, as the clean session
 MEDIAPIPE_TO_MODEL = np.array([1.0, -1.0, -1.0])
@@ -122,17 +119,8 @@ def errors(session: Path, out: Path, model, config, depth: str) -> list[float]:
 def _render_key(markers: np.ndarray, config, model) -> str:
     """A digest of everything the rendered session depends on: the motion, the synth
     settings, the model's rest markers and the generator's code."""
-    digest = hashlib.sha256(np.ascontiguousarray(markers).tobytes())
-    digest.update(repr(config.synth).encode())
-    digest.update(np.ascontiguousarray(model.rest_markers).tobytes())
-    for module in GENERATOR:
-        digest.update((PACKAGE / f"{module}.py").read_bytes())
-    return digest.hexdigest()
-
-
-def _stored_key() -> str | None:
-    path = SESSION / KEY_FILE
-    return path.read_text().strip() if path.exists() else None
+    return generator_digest(np.ascontiguousarray(markers).tobytes(), repr(config.synth).encode(),
+                            np.ascontiguousarray(model.rest_markers).tobytes())
 
 
 def main() -> list[str]:
@@ -147,14 +135,14 @@ def main() -> list[str]:
     fps = (len(t) - 1) / (t[-1] - t[0])
     markers, ref, scale = model_motion(points, model.rest_markers)
     key = _render_key(markers, config, model)
-    if (SESSION / "video.mp4").exists() and _stored_key() == key:
+    if is_current(SESSION, key):
         rendered_how = "kept from an earlier run (same motion, settings, model and renderer)"
     else:
         SESSION.mkdir(parents=True, exist_ok=True)
         motion_at = motion_function(markers, fps, DURATION, ref)
         write_session(SESSION, config, model, rig, motion_at=motion_at,
                       note="real lip motion (bench/bench_real_motion.py)")
-        (SESSION / KEY_FILE).write_text(key + "\n")
+        mark_made(SESSION, key)
         rendered_how = f"rendered in {time.perf_counter() - started:.0f} s"
     rendered = time.perf_counter()
 

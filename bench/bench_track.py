@@ -27,6 +27,9 @@ from lipanim.config import TrackConfig
 from lipanim.evaluate import evaluate
 from lipanim.session import load_truth
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from made import generator_digest, is_current, mark_made  # noqa: E402
+
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 from tests.trackframes import mouth_motion, render  # noqa: E402
@@ -52,11 +55,15 @@ def _discs_session():
 
 
 def _made_here(name: str, *args) -> Path:
-    """A session made by ``lipanim synth ARGS`` in bench/out/NAME (once; kept after)."""
+    """A session made by ``lipanim synth ARGS`` in bench/out/NAME (kept; made again when the
+    arguments, a settings file among them, or the generator's code change)."""
     folder = OUT / name
-    if not (folder / "video.mp4").exists():
+    key = generator_digest(*(Path(a).read_bytes() if str(a).endswith(".yaml") else
+                             str(a).encode() for a in args))
+    if not is_current(folder, key):
         subprocess.run([str(Path(sys.executable).parent / "lipanim"), "synth", "-q",
                         "--out", str(folder), *map(str, args)], check=True)
+        mark_made(folder, key)
     return folder
 
 

@@ -6,8 +6,9 @@ to the side, heavy noise, motion blur in fast speech, the MediaPipe face with no
 occlusion with extreme shapes; ``*_s2.yaml`` are six of those again with other seeds (held out
 while session 6 changed the tracker). They stand in for videos from other generators (issue
 5's acceptance). Sessions are made once with ``lipanim synth`` into ``bench/out/stress/NAME``
-(made again when their settings change; 5 s each, ~20 min for all on 2 cores), then tracked
-and scored against their truth; the table goes to stdout and ``bench/out/stress.md``.
+(made again when their settings or the generator's code change; 5 s each, ~20 min for all on
+2 cores), then tracked and scored against their truth; the table goes to stdout and
+``bench/out/stress.md``.
 """
 
 import subprocess
@@ -19,6 +20,9 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "bench"))
+
+from made import generator_digest, is_current, mark_made  # noqa: E402
 
 from lipanim import track as tr  # noqa: E402
 from lipanim import video  # noqa: E402
@@ -30,16 +34,16 @@ OUT = ROOT / "bench" / "out" / "stress"
 
 
 def session(config: Path) -> Path:
-    """The session folder for ``config``, made (again) when missing or its settings changed."""
+    """The session folder for ``config``, made (again) when missing, or when its settings or
+    the generator's code changed (:mod:`made`)."""
     folder = OUT / config.stem
-    kept = folder / "stress.yaml"
-    if not ((folder / "video.mp4").exists() and kept.exists()
-            and kept.read_text() == config.read_text()):
+    key = generator_digest(config.read_bytes())
+    if not is_current(folder, key):
         folder.mkdir(parents=True, exist_ok=True)
         started = time.perf_counter()
         subprocess.run([sys.executable, "-m", "lipanim", "synth", "-q", "--config", str(config),
                         "--out", str(folder)], check=True, cwd=ROOT)
-        kept.write_text(config.read_text())
+        mark_made(folder, key)
         print(f"made {folder.relative_to(ROOT)} in {time.perf_counter() - started:.0f} s",
               file=sys.stderr)
     return folder
