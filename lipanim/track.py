@@ -40,6 +40,8 @@ Per frame:
    the other layer of its lip is missing, sits on a blob over twice its size while a
    partner it touches is lost (it may have taken the partner's sticker), or is one of a row
    that may sit on the next row's stickers (its own show one layer back, that row lost).
+   A marker whose sticker an edge cuts across (the other lip, a crease, an occluder:
+   :func:`_cut_short`) is followed on but reported lost: the centre of what shows is off.
    A lost marker whose partner (corner pair, column pair) is found next to an unclaimed
    blob takes that blob, the two ordered as the contour orders them; one merged into its
    partner's blob is fitted out of it (:func:`fit_overlapping_pair`).
@@ -84,6 +86,8 @@ OVERLAP_FRACTION = 0.8  # found and lost stickers nearer than this × their semi
 STILL_RADII = 2.0  # the labelled frame's stickers moved under this × their radius a frame
 MERGED_AREA = 1.5  # a blob of this times a sticker's usual area is two stickers merged
 BIG_BLOB = 2.0  # a found marker whose partner is lost, on a blob of this × its area: unsure
+CUT_MAJOR = 0.88  # a sticker whose image's long axis is shorter than this × its own: cut off
+CUT_AREA = 0.9  # ... and that shows under this × its usual area (with CUT_MAJOR: partly hidden)
 BACKWARD_AFTER = 60  # frames tracked forward before the ones before the first good frame
 DEFAULTS = TrackConfig()
 log = logging.getLogger("lipanim")
@@ -310,6 +314,7 @@ class _Tracker:
             ok &= ~self._over_a_lost_one(est, pred, ok)
             ok &= ~self._shifted_a_row(est, ok, blobs)
             ok &= ~self._on_a_partners_blob(est, ok, blobs)
+        cut = ok & _cut_short(shape, self.shapes, shared, area < CUT_AREA * self.ref_area)
         if clean is None and not ok.all():
             est, area, peak, ok = self._complete_pairs(frame, blobs, pred, est, area, peak,
                                                        ok)
@@ -330,7 +335,7 @@ class _Tracker:
         whole = ok & (shared <= 0) & (area >= 0.9 * self.ref_area)
         self.shapes[whole] = 0.5 * self.shapes[whole] + 0.5 * shape[whole]
         self._refit_overlapping(frame, new, ok, shared)
-        return new, conf
+        return np.where(cut[:, None], np.nan, new), np.where(cut, 0.0, conf)
 
     def _refit_overlapping(self, frame, points, ok, shared) -> None:
         """Fit the shapes of found pairs whose stickers overlap (the two layers of a corner
@@ -597,6 +602,23 @@ for _lip in (_UPPER, _LOWER):
     _SAME_PART[np.ix_(_lip, _lip)] = True
 for _corners, _near in (([0, 8], [0, 8, 1, 7, 9, 15]), ([4, 12], [4, 12, 3, 5, 11, 13])):
     _SAME_PART[np.ix_(_corners, _near)] = True
+
+
+def _cut_short(measured: np.ndarray, usual: np.ndarray, shared: np.ndarray,
+               small: np.ndarray) -> np.ndarray:
+    """(16,) bool: stickers partly hidden, so their centres are off (reported lost).
+
+    A disc seen at a slant keeps its diameter across the tilt: its image's long axis stays
+    its own while the area shrinks. An edge (the other lip, a crease, an occluder) that cuts
+    it also cuts the long axis. So: apart from the others (``shared`` (16,) <= 0), ``small``
+    (16,) bool (under :data:`CUT_AREA` of its usual area) and with the long semi-axis of
+    its ``measured`` moments (16, 2, 2) px² under :data:`CUT_MAJOR` of its ``usual`` shape's.
+    On 16 sessions (the samples, the other face, stress) this drops 135 reported hidden
+    markers (112 more than 2 px off) and 91 visible ones (80 more than 2 px off, none
+    within 0.5 px)."""
+    major = np.linalg.eigvalsh(measured)[:, 1]
+    usual_major = np.linalg.eigvalsh(usual)[:, 1]
+    return (shared <= 0) & small & (major < CUT_MAJOR ** 2 * usual_major)
 
 
 def _matches(points: np.ndarray, centres: np.ndarray, radius: float):

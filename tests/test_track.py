@@ -359,6 +359,47 @@ def test_a_half_hidden_marker_is_lost_not_misplaced(scene):
     assert np.isnan(points[6:, 2]).all() and np.isfinite(points[:6, 2]).all()
 
 
+def _ellipse_image(semi_x: float, semi_y: float, *, cut_right: float = np.inf) -> np.ndarray:
+    """(40, 40, 3) uint8: a green ellipse of semi-axes ``semi_x``, ``semi_y`` px at (20, 20)
+    on skin, anti-aliased (8× supersampled), right of x = 20 + ``cut_right`` px skin."""
+    from .trackframes import GREEN, SKIN
+
+    fine = (np.arange(40 * 8) + 0.5) / 8 - 0.5
+    y, x = np.meshgrid(fine, fine, indexing="ij")
+    inside = (((x - 20) / semi_x) ** 2 + ((y - 20) / semi_y) ** 2 <= 1) & (x <= 20 + cut_right)
+    cover = inside.reshape(40, 8, 40, 8).mean(axis=(1, 3))[..., None]
+    return np.rint((1 - cover) * SKIN + cover * np.asarray(GREEN)).astype(np.uint8)
+
+
+def test_a_sticker_cut_across_its_long_axis_is_reported_lost_but_a_slanted_one_is_not():
+    """A disc seen at a slant keeps its long axis: turned further it shows less area, but
+    its image's long axis stays; an edge across the long axis shortens it (the centre of
+    what shows is then off). Usual shape: a 7 × 4.2 px ellipse (a sticker at a slant)."""
+    usual = np.diag([7.0 ** 2 / 4, 4.2 ** 2 / 4])[None]
+    weights = st.colour_weights("green")
+    centre = np.array([[20.0, 20.0]])
+
+    def measured(image):
+        est, area, _, moments, shared = st.refine_centres(image, centre, usual,
+                                                          weights=weights, iterations=4)
+        return est[0], area[0] / (np.pi * 7.0 * 4.2), moments, shared
+
+    def cut_short(m, shared=None):
+        return tr._cut_short(m[2], usual, m[3] if shared is None else shared,
+                             np.array([m[1]]) < tr.CUT_AREA)[0]
+
+    whole = measured(_ellipse_image(7.0, 4.2))
+    assert abs(whole[1] - 1) < 0.05 and not cut_short(whole)
+    slanted = measured(_ellipse_image(7.0, 2.5))  # turned further: 60 % of the area
+    assert slanted[1] < 0.7 and np.linalg.norm(slanted[0] - 20) < 0.1
+    assert not cut_short(slanted)
+    cut = measured(_ellipse_image(7.0, 4.2, cut_right=2.5))  # its right 30 % behind skin
+    assert cut[0][0] < 19.0  # what shows is centred 1+ px off
+    assert cut_short(cut)
+    # shared with a neighbour: its moments are not its own alone, so no verdict
+    assert not cut_short(cut, shared=np.array([3.0]))
+
+
 def test_evaluate_counts_a_known_case():
     truth = np.zeros((5, 16, 2))
     truth[:, :, 0] = np.arange(16) * 10.0
