@@ -37,9 +37,10 @@ Per frame:
    corner outside its outer one), sits within 1.3 radii of another found marker (one
    sticker mostly over the other: which is which cannot be told), moves with the other lip,
    overlaps where a lost marker should be, comes back from a loss while its partner in
-   the other layer of its lip is missing, sits on a blob over twice its size while a
-   partner it touches is lost (it may have taken the partner's sticker), or is one of a row
-   that may sit on the next row's stickers (its own show one layer back, that row lost).
+   the other layer of its lip is missing or far from where it was from that partner, sits
+   on a blob over twice its size while a partner it touches is lost (it may have taken the
+   partner's sticker), or is one of a row that may sit on the next row's stickers (its own
+   show one layer back, that row lost).
    A marker whose sticker an edge cuts across (the other lip, a crease, an occluder:
    :func:`_cut_short`) is followed on but reported lost: the centre of what shows is off.
    A lost marker whose partner (corner pair, column pair) is found next to an unclaimed
@@ -88,6 +89,9 @@ MERGED_AREA = 1.5  # a blob of this times a sticker's usual area is two stickers
 BIG_BLOB = 2.0  # a found marker whose partner is lost, on a blob of this × its area: unsure
 CUT_MAJOR = 0.88  # a sticker whose image's long axis is shorter than this × its own: cut off
 CUT_AREA = 0.9  # ... and that shows under this × its usual area (with CUT_MAJOR: partly hidden)
+# a marker found again whose offset from its layer partner changed by more than both of
+# these (× the radius, × the offset when last seen) since it was lost took another's sticker
+PARTNER_RADII, PARTNER_SHARE = 3.0, 0.8
 BACKWARD_AFTER = 60  # frames tracked forward before the ones before the first good frame
 DEFAULTS = TrackConfig()
 log = logging.getLogger("lipanim")
@@ -311,6 +315,7 @@ class _Tracker:
         ok = _plausible(est, ok, pred, self.radius)
         if clean is None:
             ok &= ~_alone_in_its_column(ok, seen)
+            ok &= ~self._off_its_partner(est, ok, seen)
             ok &= ~self._over_a_lost_one(est, pred, ok)
             ok &= ~self._shifted_a_row(est, ok, blobs)
             ok &= ~self._on_a_partners_blob(est, ok, blobs)
@@ -355,6 +360,28 @@ class _Tracker:
                     and np.all((areas > 0.6 * self.ref_area[pair])
                                & (areas < 1.6 * self.ref_area[pair]))):
                 self.shapes[pair] = shapes
+
+    def _off_its_partner(self, est: np.ndarray, ok: np.ndarray, seen: np.ndarray) -> np.ndarray:
+        """(16,) bool: markers found again (``ok`` now, not ``seen`` in the last frame) whose
+        offset from their partner in the other layer of the lip (found now) differs from the
+        offset when they were last seen by over :data:`PARTNER_RADII` radii and
+        :data:`PARTNER_SHARE` of it: the lip is a few mm thick, so a marker coming back
+        there took another's sticker (the other face in fast speech: the alignment stretched
+        the mouth and both upper inner markers, hidden, came back on the merged mouth
+        corners, 60-70 px off, for 4 frames). Tighter (2 radii, 40 %) it drops good
+        reacquisitions and the tracker loses its way: 18 swaps on 30 sessions."""
+        off = np.zeros(N_MARKERS, dtype=bool)
+        for a, b in _LAYER_PAIRS:
+            for mine, other in ((a, b), (b, a)):
+                if not (ok[mine] and not seen[mine] and ok[other]):
+                    continue
+                before = self.anchor[mine][mine] - self.anchor[mine][other]
+                if not np.isfinite(before).all():
+                    continue
+                change = np.linalg.norm(est[mine] - est[other] - before)
+                off[mine] = change > max(PARTNER_RADII * self.radius,
+                                         PARTNER_SHARE * np.linalg.norm(before))
+        return off
 
     def _over_a_lost_one(self, est: np.ndarray, pred: np.ndarray, ok: np.ndarray) -> np.ndarray:
         """(16,) bool: found markers whose sticker overlaps where a lost one should be (their

@@ -119,6 +119,29 @@ def test_a_marker_on_a_blob_twice_its_size_beside_a_lost_partner_is_not_trusted(
     assert not tr._Tracker._on_a_partners_blob(tracker, est, ok, blobs).any()
 
 
+def test_a_marker_found_again_away_from_its_layer_partner_is_not_trusted():
+    """Found again after a loss, a marker must sit about where it sat from the other layer
+    of its lip (a lip is a few mm thick): an upper inner marker that comes back 60 px off,
+    on a merged mouth corner, took another's sticker. Back with its lip moved or stretched
+    (the offset a little changed), or seen all along, it stays."""
+    from types import SimpleNamespace
+
+    truth = mouth_motion(1, seed=3)[0]
+    tracker = SimpleNamespace(radius=6.0, anchor=np.broadcast_to(truth, (16, 16, 2)).copy())
+    ok = np.ones(16, dtype=bool)
+    seen = ok.copy()
+    seen[9] = False  # inner_1 was lost
+    est = truth.copy()
+    est[9] = truth[8] + [2.0, 1.0]  # ... and comes back on the left inner corner's sticker
+    assert list(np.flatnonzero(tr._Tracker._off_its_partner(tracker, est, ok, seen))) == [9]
+    est[9] = truth[9] + [40.0, 25.0]  # the whole lip moved ...
+    est[1] = truth[1] + [42.0, 22.0]  # ... with its outer marker
+    assert not tr._Tracker._off_its_partner(tracker, est, ok, seen).any()
+    est[9] = truth[8] + [2.0, 1.0]
+    seen[9] = True  # tracked all along: the other checks decide
+    assert not tr._Tracker._off_its_partner(tracker, est, ok, seen).any()
+
+
 def test_a_row_on_the_next_rows_stickers_is_not_trusted():
     """A lower lip snapping up by more than half its thickness against its prediction: its
     inner markers land on its outer stickers, its outer ones are lost. Their own stickers
