@@ -371,6 +371,8 @@ class _Tracker:
         corners, 60-70 px off, for 4 frames). Tighter (2 radii, 40 %) it drops good
         reacquisitions and the tracker loses its way: 18 swaps on 30 sessions."""
         off = np.zeros(N_MARKERS, dtype=bool)
+        if seen[ok].all():
+            return off
         for a, b in _LAYER_PAIRS:
             for mine, other in ((a, b), (b, a)):
                 if not (ok[mine] and not seen[mine] and ok[other]):
@@ -643,9 +645,13 @@ def _cut_short(measured: np.ndarray, usual: np.ndarray, shared: np.ndarray,
     On 16 sessions (the samples, the other face, stress) this drops 135 reported hidden
     markers (112 more than 2 px off) and 91 visible ones (80 more than 2 px off, none
     within 0.5 px)."""
-    major = np.linalg.eigvalsh(measured)[:, 1]
-    usual_major = np.linalg.eigvalsh(usual)[:, 1]
-    return (shared <= 0) & small & (major < CUT_MAJOR ** 2 * usual_major)
+    return (shared <= 0) & small & (_long_axis(measured) < CUT_MAJOR ** 2 * _long_axis(usual))
+
+
+def _long_axis(shapes: np.ndarray) -> np.ndarray:
+    """(M,) px²: the larger eigenvalue of each of ``shapes`` (M, 2, 2) (symmetric)."""
+    a, b, c = shapes[:, 0, 0], shapes[:, 0, 1], shapes[:, 1, 1]
+    return 0.5 * (a + c) + np.sqrt(0.25 * (a - c) ** 2 + b * b)
 
 
 def _matches(points: np.ndarray, centres: np.ndarray, radius: float):
