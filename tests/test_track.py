@@ -16,7 +16,7 @@ from lipanim.evaluate import evaluate
 from lipanim.markers import MARKER_NAMES
 from lipanim.video import mp4_writer
 
-from .trackframes import mouth_motion, render
+from .trackframes import GREEN, SKIN, mouth_motion, render
 
 T = 80
 
@@ -385,8 +385,6 @@ def test_a_half_hidden_marker_is_lost_not_misplaced(scene):
 def _ellipse_image(semi_x: float, semi_y: float, *, cut_right: float = np.inf) -> np.ndarray:
     """(40, 40, 3) uint8: a green ellipse of semi-axes ``semi_x``, ``semi_y`` px at (20, 20)
     on skin, anti-aliased (8× supersampled), right of x = 20 + ``cut_right`` px skin."""
-    from .trackframes import GREEN, SKIN
-
     fine = (np.arange(40 * 8) + 0.5) / 8 - 0.5
     y, x = np.meshgrid(fine, fine, indexing="ij")
     inside = (((x - 20) / semi_x) ** 2 + ((y - 20) / semi_y) ** 2 <= 1) & (x <= 20 + cut_right)

@@ -43,8 +43,9 @@ def test_sample_session_tracking(name):
 
 @pytest.mark.parametrize("name", ["clean", "noisy"])
 def test_hidden_markers_reported_are_where_they_are(name):
-    # markers the truth calls hidden (< 1/2 of the disc shows) and that are still reported
-    # lie within a few px of their true place: a half-hidden sticker, not a misplaced one
+    # markers the truth calls hidden (under half of the disc uncovered, or seen at under a
+    # tenth of its area) and that are still reported lie within a few px of their true
+    # place: a half-hidden sticker, not a misplaced one
     result = _result(name)
     assert result["hidden_misplaced"] <= 0.1 * max(result["false_detections"], 1)
 
