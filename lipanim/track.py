@@ -468,8 +468,10 @@ class _Tracker:
         that touch when the mouth closes), the two ordered as the contour orders them.
         Where there is none but the partner's blob is a double (one colour: the two
         stickers merged), both are fitted to its outline (:func:`fit_overlapping_pair`),
-        from where the lost one was relative to the partner when last seen; if that fails,
-        the partner is lost too (its centre would be pulled towards the other)."""
+        from where the lost one was relative to the partner when last seen (not for the two
+        lips' inner markers predicted apart now: a sticker smeared by motion blur, not two
+        touching); if that fails, the partner is lost too (its centre would be pulled towards
+        the other)."""
         radius = self.radius
         sized = blobs.areas >= 0.15 * _median(self.ref_area)
         centres, areas = blobs.centres[sized], blobs.areas[sized]
@@ -502,6 +504,9 @@ class _Tracker:
                 offset = pred[lost] - pred[have]
             if np.linalg.norm(offset) > 2.5 * radius:
                 continue  # they were apart when last seen: the blob may be another's
+            if ((first, second) in _ACROSS_PAIRS
+                    and np.linalg.norm(pred[lost] - centres[mine[0]]) > 2.5 * radius + self.gate):
+                continue  # the lips predicted apart: a blurred sticker, not two touching
             middle = centres[mine[0]]
             two = np.stack([middle - 0.5 * offset, middle + 0.5 * offset])
             if lost == first:
@@ -619,6 +624,7 @@ _PAIRS = [(0, 8, 0), (12, 4, 0), (1, 9, 1), (2, 10, 1), (3, 11, 1), (9, 15, 1), 
 # The pairs within one lip: its outer and inner marker of a corner or a column (the others
 # are the two lips' inner markers of a column).
 _LAYER_PAIRS = [(a, b) for a, b, _ in _PAIRS if (a < 8) != (b < 8)]
+_ACROSS_PAIRS = [(a, b) for a, b, _ in _PAIRS if a >= 8 and b >= 8]  # the lips' inner markers
 _COLUMNS = [(1, 9, 15, 7), (2, 10, 14, 6), (3, 11, 13, 5)]  # top to bottom
 _ROWS = np.array(_COLUMNS).T.ravel()  # the 12 markers in them
 _UPPER = np.array([1, 2, 3, 9, 10, 11])

@@ -142,6 +142,35 @@ def test_a_marker_found_again_away_from_its_layer_partner_is_not_trusted():
     assert not tr._Tracker._off_its_partner(tracker, est, ok, seen).any()
 
 
+def test_a_blurred_sticker_is_not_split_for_a_partner_predicted_across_the_open_mouth():
+    """A lost upper inner marker whose lower partner shows on a blob twice a sticker's size
+    (motion blur smears it): where the two touched when last seen and are predicted touching,
+    both may be fitted out of the blob; where the open mouth puts the lost one far above it,
+    the blob is not split (it took the lower sticker's half, 67 px off, on the other face)."""
+    truth = mouth_motion(1, seed=3)[0]
+    frame = render(truth[None], radius=6.0)[0]
+    cfg = TrackConfig()
+    blobs = st.detect_blobs(frame, cfg)
+    tracker = tr._Tracker(frame.shape, *tr._labelled(frame, blobs, cfg), cfg)
+    hidden = np.ones((2, 16), dtype=bool)
+    hidden[:, 9] = False  # inner_1's sticker behind the upper lip's edge
+    smear = np.repeat(truth[None], 2, axis=0)
+    smear[1, 15, 1] += 9.0  # inner_7's sticker smeared 9 px down: the union of the two
+    a, b = render(smear, hidden, radius=6.0).astype(int)
+    big = np.where((b[..., 1] - b[..., 0] > a[..., 1] - a[..., 0])[..., None], b, a)
+    big = big.astype(np.uint8)
+    blobs = st.detect_blobs(big, cfg)
+    ok = np.ones(16, dtype=bool)
+    ok[9] = False  # inner_1 lost ...
+    tracker.anchor[9] = truth
+    tracker.anchor[9][9] = truth[15] + [0.0, -12.0]  # ... last seen touching inner_7
+    est, area, peak, _, _ = st.refine_centres(big, truth, tracker.shapes,
+                                              weights=tracker.weights)
+    pred = truth.copy()  # the open mouth: inner_1 predicted where it is, far above
+    _, _, _, found = tracker._complete_pairs(big, blobs, pred, est, area, peak, ok)
+    assert not found[9] and found[15]
+
+
 def test_a_row_on_the_next_rows_stickers_is_not_trusted():
     """A lower lip snapping up by more than half its thickness against its prediction: its
     inner markers land on its outer stickers, its outer ones are lost. Their own stickers
