@@ -651,13 +651,9 @@ def _cut_short(measured: np.ndarray, usual: np.ndarray, shared: np.ndarray,
     On 16 sessions (the samples, the other face, stress) this drops 135 reported hidden
     markers (112 more than 2 px off) and 91 visible ones (80 more than 2 px off, none
     within 0.5 px)."""
-    return (shared <= 0) & small & (_long_axis(measured) < CUT_MAJOR ** 2 * _long_axis(usual))
-
-
-def _long_axis(shapes: np.ndarray) -> np.ndarray:
-    """(M,) px²: the larger eigenvalue of each of ``shapes`` (M, 2, 2) (symmetric)."""
-    a, b, c = shapes[:, 0, 0], shapes[:, 0, 1], shapes[:, 1, 1]
-    return 0.5 * (a + c) + np.sqrt(0.25 * (a - c) ** 2 + b * b)
+    semi_major = ellipse_frames(np.concatenate([measured, usual]))[1]
+    return (shared <= 0) & small & (semi_major[:len(measured)]
+                                    < CUT_MAJOR * semi_major[len(measured):])
 
 
 def _matches(points: np.ndarray, centres: np.ndarray, radius: float):
