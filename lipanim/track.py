@@ -13,7 +13,11 @@ Per frame:
 2. If exactly 16 sticker-sized blobs show and none is two stickers touching, **label** them
    from the geometry (:func:`label_markers`), as in the first frame: identities are
    re-anchored whenever the mouth shows every marker apart (checked against the predictions
-   unless the mouth was lost).
+   unless the mouth was lost). While fewer than :data:`RELABEL_BELOW` markers are found
+   (after an occluder, the lips pressed shut), also from blobs of which as many as are
+   missing are two stickers merged (:func:`_split_merged_pairs`, tried every other frame
+   while it fails): the predictions are where the mouth was, and it may not show 16 apart
+   for seconds.
 3. Else **predict** every marker: constant velocity from its last two positions (one found
    again: its part of the lips' velocity); a lost one from the others (a linear shape model
    of the mouth learned online from frames that showed all 16, else the motion of its own
@@ -92,6 +96,8 @@ CUT_AREA = 0.9  # ... and that shows under this × its usual area (with CUT_MAJO
 # a marker found again whose offset from its layer partner changed by more than both of
 # these (× the radius, × the offset when last seen) since it was lost took another's sticker
 PARTNER_RADII, PARTNER_SHARE = 3.0, 0.8
+RELABEL_BELOW = 10  # fewer found: labelled afresh from blobs with merged pairs split too
+DOUBLE_AREA = 0.7  # a blob under this × the median area is one sticker, not two merged
 BACKWARD_AFTER = 60  # frames tracked forward before the ones before the first good frame
 DEFAULTS = TrackConfig()
 log = logging.getLogger("lipanim")
@@ -194,6 +200,7 @@ class _Tracker:
         self.weights = colour_weights(cfg.marker_colour)
         self.history = deque([centres.ravel()], maxlen=300)
         self._model, self._model_age = None, 0
+        self._split_skip = False  # the last try at labelling with merged pairs split failed
 
     def predict(self) -> np.ndarray:
         """(16, 2) px: where each marker should be in the next frame.
@@ -281,6 +288,12 @@ class _Tracker:
             blobs = detect_blobs(frame, cfg, roi=(x0, y0, x1, y1), stride=self.stride)
         gates = np.where(seen, self.gate, self.reacquire)
         clean = clean_blobs(blobs)
+        if clean is None and seen.sum() < RELABEL_BELOW:  # every other frame while it fails
+            if self._split_skip:  # (its fits take a millisecond)
+                self._split_skip = False
+            else:
+                clean = _split_merged_pairs(frame, blobs, cfg)
+                self._split_skip = clean is None
         if clean is not None:  # all 16 apart: identities from the geometry, as at the start
             order = label_markers(clean.centres)
             est, area, peak, shape, shared = refine_centres(
@@ -774,13 +787,15 @@ def _labels_plausibly(blobs: Blobs) -> bool:
 def _split_merged_pairs(frame: np.ndarray, blobs: Blobs, cfg: TrackConfig) -> Blobs | None:
     """16 blobs from fewer of which as many as are missing are two stickers merged (slivers
     under 15 % of the median area ignored), or None. Each elongated blob (the larger of its
-    second moments twice the smaller) is split along its longer axis (two equal discs whose
+    second moments twice the smaller, the area at least :data:`DOUBLE_AREA` of the median:
+    smaller, it is one sticker at a slant) is split along its longer axis (two equal discs whose
     centres lie s apart spread s²/4 more along it) and fitted to its outline
     (:func:`fit_overlapping_pair`); the ones whose two fitted stickers lie farthest apart, at
     least a radius, are taken as the merged ones (sizes do not tell them: stickers facing the
     camera show up to three times the area of those turned away at the corners), and the two
     must be labelled as a pair that touches (:data:`_PAIRS`). Stickers placed close at a
-    corner, or lips closed throughout the start, may touch in every frame of it."""
+    corner, or lips closed throughout the start, may touch in every frame of it; the lips
+    pressed shut when an occluder has passed, in every frame until they open."""
     sized = _without_slivers(blobs)
     missing = N_MARKERS - len(sized.areas)
     if not 1 <= missing <= 4 or (sized.areas > 2.6 * _median(sized.areas)).any():
@@ -790,10 +805,12 @@ def _split_merged_pairs(frame: np.ndarray, blobs: Blobs, cfg: TrackConfig) -> Bl
     _, _, _, moments, _ = refine_centres(frame, centres, circle_shapes(np.sqrt(areas / np.pi)),
                                          weights=weights, reach=1.5)
     fitted = {}  # blob index: (its two stickers' centres (2, 2) px, their distance / radius)
+    typical = _median(areas)
     for j, m in enumerate(moments):
         value, vector = np.linalg.eigh(m)
-        if value[1] < 2.0 * value[0]:
-            continue  # round: one sticker (a large one nearer the camera), not two apart
+        if value[1] < 2.0 * value[0] or areas[j] < DOUBLE_AREA * typical:
+            continue  # round: one sticker (a large one nearer the camera), not two apart;
+            # small: one sticker seen at a slant
         radius = np.sqrt(areas[j] / 2.0 / np.pi)
         apart = 2.0 * np.sqrt(max(value[1] - radius ** 2 / 4.0, 0.0))
         start = centres[j] + np.outer([-0.5, 0.5], apart * vector[:, 1])

@@ -390,6 +390,26 @@ def test_a_mouth_covered_whole_is_found_again_where_it_comes_back():
     assert result["identity_swaps"] == 0 and result["rmse_px_all"] < 0.05
 
 
+def test_a_mouth_found_again_with_its_lips_pressed_is_labelled_with_the_pairs_split():
+    """The mouth covered whole for 10 frames, back 125 px away with the lips pressed shut:
+    the inner pairs merge into 3 blobs and 16 never show apart, so it is labelled afresh
+    from the blobs with the merged pairs split (:func:`_split_merged_pairs`, as at the
+    start), which the tracker tries every other frame while fewer than RELABEL_BELOW markers
+    are found (before: none of them found again)."""
+    truth = mouth_motion(50, seed=1)
+    truth[40:] += [110.0, 60.0]
+    for upper, lower in ((9, 15), (10, 14), (11, 13)):  # 9 px apart: 6 px discs merge
+        middle = (truth[40:, upper] + truth[40:, lower]) / 2
+        truth[40:, upper], truth[40:, lower] = middle - [0, 4.5], middle + [0, 4.5]
+    visible = np.ones(truth.shape[:2], dtype=bool)
+    visible[30:40] = False
+    points, _ = tr.track(render(truth, visible, noise=3.0), config=TrackConfig())
+    assert np.abs(points[41] - truth[41]).max() < 0.3  # all 16 back (tried every other frame)
+    result = evaluate(points, truth, visible)
+    assert result["identity_swaps"] == 0 and result["false_detections"] == 0
+    assert result["rmse_px_all"] < 0.1 and result["detection_rate"] > 0.9
+
+
 def test_smoothing_has_no_lag_and_keeps_gaps():
     t = np.arange(40.0)
     points = np.zeros((40, 16, 2))
