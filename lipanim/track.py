@@ -41,10 +41,10 @@ Per frame:
    corner outside its outer one), sits within 1.3 radii of another found marker (one
    sticker mostly over the other: which is which cannot be told), moves with the other lip,
    overlaps where a lost marker should be, comes back from a loss while its partner in
-   the other layer of its lip is missing or far from where it was from that partner, sits
-   on a blob over twice its size while a partner it touches is lost (it may have taken the
-   partner's sticker), or is one of a row that may sit on the next row's stickers (its own
-   show one layer back, that row lost).
+   the other layer of its lip is missing or far from (or to the side of) where it was from
+   that partner, sits on a blob over twice its size while a partner it touches is lost (it
+   may have taken the partner's sticker), or is one of a row that may sit on the next row's
+   stickers (its own show one layer back, that row lost).
    A marker whose sticker an edge cuts across (the other lip, a crease, an occluder:
    :func:`_cut_short`) is followed on but reported lost: the centre of what shows is off.
    A lost marker whose partner (corner pair, column pair) is found next to an unclaimed
@@ -382,7 +382,11 @@ class _Tracker:
         there took another's sticker (the other face in fast speech: the alignment stretched
         the mouth and both upper inner markers, hidden, came back on the merged mouth
         corners, 60-70 px off, for 4 frames). Tighter (2 radii, 40 %) it drops good
-        reacquisitions and the tracker loses its way: 18 swaps on 30 sessions."""
+        reacquisitions and the tracker loses its way: 18 swaps on 30 sessions. The lip
+        thickens and thins, but its layers do not slide sideways: across the old offset the
+        change may be no more than the radii (a short session in fast speech with motion
+        blur: an upper inner marker came back 41 px to the side, on the merged mouth corner,
+        and two upper-lip markers then took their neighbours' stickers for 35 frames)."""
         off = np.zeros(N_MARKERS, dtype=bool)
         if seen[ok].all():
             return off
@@ -393,9 +397,12 @@ class _Tracker:
                 before = self.anchor[mine][mine] - self.anchor[mine][other]
                 if not np.isfinite(before).all():
                     continue
-                change = np.linalg.norm(est[mine] - est[other] - before)
-                off[mine] = change > max(PARTNER_RADII * self.radius,
-                                         PARTNER_SHARE * np.linalg.norm(before))
+                change = est[mine] - est[other] - before
+                length = np.linalg.norm(before)
+                across = abs(change[0] * before[1] - change[1] * before[0]) / max(length, 1e-9)
+                off[mine] = (np.linalg.norm(change) > max(PARTNER_RADII * self.radius,
+                                                          PARTNER_SHARE * length)
+                             or across > PARTNER_RADII * self.radius)
         return off
 
     def _over_a_lost_one(self, est: np.ndarray, pred: np.ndarray, ok: np.ndarray) -> np.ndarray:

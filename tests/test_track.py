@@ -123,7 +123,8 @@ def test_a_marker_found_again_away_from_its_layer_partner_is_not_trusted():
     """Found again after a loss, a marker must sit about where it sat from the other layer
     of its lip (a lip is a few mm thick): an upper inner marker that comes back 60 px off,
     on a merged mouth corner, took another's sticker. Back with its lip moved or stretched
-    (the offset a little changed), or seen all along, it stays."""
+    (the offset a little changed), or seen all along, it stays; moved sideways from its
+    partner, it took the next column's sticker."""
     from types import SimpleNamespace
 
     truth = mouth_motion(1, seed=3)[0]
@@ -137,6 +138,14 @@ def test_a_marker_found_again_away_from_its_layer_partner_is_not_trusted():
     est[9] = truth[9] + [40.0, 25.0]  # the whole lip moved ...
     est[1] = truth[1] + [42.0, 22.0]  # ... with its outer marker
     assert not tr._Tracker._off_its_partner(tracker, est, ok, seen).any()
+    # a lip thickens and thins (the offset along itself changes by up to PARTNER_SHARE of
+    # it) but its layers do not slide sideways by more than PARTNER_RADII radii
+    est = truth.copy()
+    tracker.anchor[9][9] = truth[1] + [0.0, 40.0]  # inner_1 40 px below outer_1 when lost
+    est[9] = truth[1] + [0.0, 70.0]  # back with the lip 30 px thicker: kept
+    assert not tr._Tracker._off_its_partner(tracker, est, ok, seen).any()
+    est[9] = truth[1] + [25.0, 40.0]  # back 25 px to the side, on the next column: dropped
+    assert list(np.flatnonzero(tr._Tracker._off_its_partner(tracker, est, ok, seen))) == [9]
     est[9] = truth[8] + [2.0, 1.0]
     seen[9] = True  # tracked all along: the other checks decide
     assert not tr._Tracker._off_its_partner(tracker, est, ok, seen).any()
