@@ -42,9 +42,10 @@ Per frame:
    sticker mostly over the other: which is which cannot be told), moves with the other lip,
    overlaps where a lost marker should be, comes back from a loss while its partner in
    the other layer of its lip is missing or far from (or to the side of) where it was from
-   that partner, sits on a blob over twice its size while a partner it touches is lost (it
-   may have taken the partner's sticker), or is one of a row that may sit on the next row's
-   stickers (its own show one layer back, that row lost).
+   that partner (the partner missing is fine for an upper outer marker held by its row:
+   :meth:`_held_by_its_row`), sits on a blob over twice its size while a partner it touches
+   is lost (it may have taken the partner's sticker), or is one of a row that may sit on the
+   next row's stickers (its own show one layer back, that row lost).
    A marker whose sticker an edge cuts across (the other lip, a crease, an occluder:
    :func:`_cut_short`) is followed on but reported lost: the centre of what shows is off.
    A lost marker whose partner (corner pair, column pair) is found next to an unclaimed
@@ -91,13 +92,14 @@ OVERLAP_FRACTION = 0.8  # found and lost stickers nearer than this × their semi
 STILL_RADII = 2.0  # the labelled frame's stickers moved under this × their radius a frame
 MERGED_AREA = 1.5  # a blob of this times a sticker's usual area is two stickers merged
 BIG_BLOB = 2.0  # a found marker whose partner is lost, on a blob of this × its area: unsure
-CUT_MAJOR = 0.88  # a sticker whose image's long axis is shorter than this × its own: cut off
+CUT_MAJOR = 0.9  # a sticker whose image's long axis is shorter than this × its own: cut off
 CUT_AREA = 0.9  # ... and that shows under this × its usual area (with CUT_MAJOR: partly hidden)
 # a marker found again whose offset from its layer partner changed by more than both of
 # these (× the radius, × the offset when last seen) since it was lost took another's sticker
 PARTNER_RADII, PARTNER_SHARE = 3.0, 0.8
 RELABEL_BELOW = 10  # fewer found: labelled afresh from blobs with merged pairs split too
 DOUBLE_AREA = 0.7  # a blob under this × the median area is one sticker, not two merged
+ROW_HOLD = (2.0, 0.3)  # an outer upper marker's offset from a tracked neighbour kept: radii, share
 BACKWARD_AFTER = 60  # frames tracked forward before the ones before the first good frame
 DEFAULTS = TrackConfig()
 log = logging.getLogger("lipanim")
@@ -327,7 +329,7 @@ class _Tracker:
             == np.arange(N_MARKERS)
         ok = _plausible(est, ok, pred, self.radius)
         if clean is None:
-            ok &= ~_alone_in_its_column(ok, seen)
+            ok &= ~(_alone_in_its_column(ok, seen) & ~self._held_by_its_row(est, ok, seen))
             ok &= ~self._off_its_partner(est, ok, seen)
             ok &= ~self._over_a_lost_one(est, pred, ok)
             ok &= ~self._shifted_a_row(est, ok, blobs)
@@ -373,6 +375,33 @@ class _Tracker:
                     and np.all((areas > 0.6 * self.ref_area[pair])
                                & (areas < 1.6 * self.ref_area[pair]))):
                 self.shapes[pair] = shapes
+
+    def _held_by_its_row(self, est: np.ndarray, ok: np.ndarray, seen: np.ndarray) -> np.ndarray:
+        """(16,) bool: the upper lip's outer markers (:data:`_OUTER_UPPER`) found now whose
+        offset from a neighbour on the outer contour, tracked (seen and found), is what it
+        was when they were last seen, within :data:`ROW_HOLD` (radii, share of the offset):
+        these come back without their layer partners (:func:`_alone_in_its_column`). The
+        upper lip's inner row hides under the lip for seconds (a wide mouth, the lips rolled
+        in) while its outer row shows, and would never come back; the jaw carries the lower
+        lip and the corners far while they are lost, the upper lip's outer row hardly moves
+        from its neighbours. On 42 sessions: detection +0.7 points, identity swaps 3 → 1,
+        hidden markers reported 555 → 543. Letting them back without a tracked neighbour
+        brings column shifts (one on its neighbour's sticker, 62 px off); letting the lower
+        lip's and the corners back too, a lip's thickness shifts (5-11 swaps)."""
+        held = np.zeros(N_MARKERS, dtype=bool)
+        radii, share = ROW_HOLD
+        for mine in _OUTER_UPPER:
+            if not ok[mine]:
+                continue
+            for other in (mine - 1, mine + 1):
+                if not (ok[other] and seen[other]):
+                    continue
+                before = self.anchor[mine][mine] - self.anchor[mine][other]
+                if not np.isfinite(before).all():
+                    continue
+                change = np.linalg.norm(est[mine] - est[other] - before)
+                held[mine] |= change < max(radii * self.radius, share * np.linalg.norm(before))
+        return held
 
     def _off_its_partner(self, est: np.ndarray, ok: np.ndarray, seen: np.ndarray) -> np.ndarray:
         """(16,) bool: markers found again (``ok`` now, not ``seen`` in the last frame) whose
@@ -648,6 +677,7 @@ _ACROSS_PAIRS = [(a, b) for a, b, _ in _PAIRS if a >= 8 and b >= 8]  # the lips'
 _COLUMNS = [(1, 9, 15, 7), (2, 10, 14, 6), (3, 11, 13, 5)]  # top to bottom
 _ROWS = np.array(_COLUMNS).T.ravel()  # the 12 markers in them
 _UPPER = np.array([1, 2, 3, 9, 10, 11])
+_OUTER_UPPER = np.array([1, 2, 3])
 _LOWER = np.array([5, 6, 7, 13, 14, 15])
 _INNER_UPPER, _INNER_LOWER = np.array([9, 10, 11]), np.array([15, 14, 13])  # column pairs
 # For each marker, the markers that move with it: its lip, or for a corner its corner pair
@@ -670,7 +700,9 @@ def _cut_short(measured: np.ndarray, usual: np.ndarray, shared: np.ndarray,
     its ``measured`` moments (16, 2, 2) px² under :data:`CUT_MAJOR` of its ``usual`` shape's.
     On 16 sessions (the samples, the other face, stress) this drops 135 reported hidden
     markers (112 more than 2 px off) and 91 visible ones (80 more than 2 px off, none
-    within 0.5 px)."""
+    within 0.5 px). :data:`CUT_MAJOR` 0.88 → 0.9 in session 8: with the upper outer
+    markers back alone (:meth:`_Tracker._held_by_its_row`) hard reported an occluded one at
+    0.53 of its area and 0.894 of its long axis."""
     semi_major = ellipse_frames(np.concatenate([measured, usual]))[1]
     return (shared <= 0) & small & (semi_major[:len(measured)]
                                     < CUT_MAJOR * semi_major[len(measured):])

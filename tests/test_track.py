@@ -77,6 +77,31 @@ def test_a_marker_coming_back_alone_in_its_column_waits_for_its_partner():
     assert list(np.flatnonzero(tr._alone_in_its_column(found, seen))) == [6]
 
 
+def test_the_upper_lips_outer_markers_come_back_alone_held_by_their_row():
+    """The upper lip's inner row hides under the lip for seconds (a wide mouth, lips rolled
+    in): its outer markers come back without their layer partners when their offset from a
+    tracked neighbour on the outer contour is what it was (within 2 radii or 30 %); one
+    that comes back a column off (on its neighbour's sticker) is not held."""
+    from types import SimpleNamespace
+
+    truth = mouth_motion(1, seed=3)[0]
+    tracker = SimpleNamespace(radius=6.0, anchor=np.broadcast_to(truth, (16, 16, 2)).copy())
+    ok = np.ones(16, dtype=bool)
+    ok[[9, 10, 11]] = False  # the upper inner row hidden
+    seen = ok.copy()
+    seen[[2, 3]] = False  # outer_2 and outer_3 come back; outer_1 and the corners tracked
+    est = truth + [3.0, -2.0]  # the mouth moved a little
+    held = tr._Tracker._held_by_its_row(tracker, est, ok, seen)
+    assert list(np.flatnonzero(held)) == [1, 2, 3]
+    est[2] = truth[1] + [3.0, -2.0] + [4.0, 0.0]  # outer_2 back on outer_1's sticker
+    est[3] = truth[2] + [3.0, -2.0]  # and outer_3 on outer_2's: held by neither neighbour
+    held = tr._Tracker._held_by_its_row(tracker, est, ok, seen)
+    assert not held[[2, 3]].any()
+    ok[[1, 4]] = False  # no tracked neighbour: nothing holds them
+    est = truth.copy()
+    assert not tr._Tracker._held_by_its_row(tracker, est, ok, seen)[[2, 3]].any()
+
+
 def test_a_found_sticker_over_a_lost_ones_place_is_not_trusted():
     """Two stickers of one colour that overlap show as one blob: with the other one lost,
     the found one's centre is pulled towards it, so it is not reported either."""
