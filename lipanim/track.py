@@ -477,7 +477,9 @@ class _Tracker:
         motion's lower lip, jumping 100 px in a frame, was 0.8 px past it in one column, and
         its inner markers took the outer stickers: 3 swaps), unclaimed or merged into the
         blob of the row beyond. Where that holds in two columns or all three, those markers
-        are reported lost."""
+        are reported lost; or in one, when it is the only column that can tell and no column
+        shows the two rows in place (an occluder over the others: at 25 fps in fast speech an
+        inner lower marker took its outer sticker three times; on 48 sessions swaps 13 → 9)."""
         drop = np.zeros(N_MARKERS, dtype=bool)
         c, areas = blobs.centres, blobs.areas
         if len(c) == 0 or ok[_ROWS].all() or not ok[_ROWS].any():
@@ -490,12 +492,14 @@ class _Tracker:
             for step in (1, -1):
                 if not 0 <= row + step < 4:
                     continue
-                suspects = []
+                suspects, asked, against = [], 0, 0
                 for column in _COLUMNS:
                     mine, theirs = column[row], column[row + step]
                     beyond = column[row - step] if 0 <= row - step < 4 else -1
+                    against += bool(ok[mine] and ok[theirs])
                     if not ok[mine] or ok[theirs]:
                         continue
+                    asked += 1
                     offset = self.anchor[theirs][theirs] - self.anchor[theirs][mine]
                     if not np.isfinite(offset).all():
                         continue
@@ -507,7 +511,7 @@ class _Tracker:
                     if owner[j] == -1 or (owner[j] == beyond and beyond >= 0 and areas[j]
                                           >= MERGED_AREA * self.ref_area[beyond]):
                         suspects.append(mine)
-                if len(suspects) >= 2:
+                if len(suspects) >= 2 or (len(suspects) == 1 and asked == 1 and not against):
                     drop[suspects] = True
         return drop
 

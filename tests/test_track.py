@@ -209,8 +209,9 @@ def test_a_row_on_the_next_rows_stickers_is_not_trusted():
     """A lower lip snapping up by more than half its thickness against its prediction: its
     inner markers land on its outer stickers, its outer ones are lost. Their own stickers
     then show one layer up (unclaimed, or merged into the upper lip's blobs): in two columns
-    or three, those inner markers are reported lost. An outer row lost under a finger, the
-    inner row in place, is not."""
+    or three (or in the one column that shows, while none shows the two rows in place), those
+    inner markers are reported lost. An outer row lost under a finger, the inner row in place,
+    is not."""
     from types import SimpleNamespace
 
     truth = mouth_motion(1, seed=3)[0]
@@ -249,6 +250,19 @@ def test_a_row_on_the_next_rows_stickers_is_not_trusted():
     est = truth.copy()
     hidden = st.Blobs(centres=np.delete(truth, outer, axis=0), areas=np.full(13, np.pi * 36.0))
     assert not tr._Tracker._shifted_a_row(tracker, est, ok, hidden).any()
+    # an occluder over two columns: the one left shows the shift alone, and no column shows
+    # the two rows in place, so one suspect is enough
+    tracker.anchor = np.broadcast_to(truth, (16, 16, 2)).copy()
+    est = truth.copy()
+    est[15] = truth[7]
+    left = np.zeros(16, dtype=bool)
+    left[[0, 1, 8, 9, 15]] = True
+    one = st.Blobs(centres=truth[[0, 1, 8, 9, 15, 7]], areas=np.full(6, np.pi * 36.0))
+    assert list(np.flatnonzero(tr._Tracker._shifted_a_row(tracker, est, left, one))) == [15]
+    left[[14, 6]] = True  # the middle column shows inner_6 over outer_6: no shift
+    est[[14, 6]] = truth[[14, 6]]
+    two = st.Blobs(centres=truth[[0, 1, 8, 9, 15, 7, 14, 6]], areas=np.full(8, np.pi * 36.0))
+    assert not tr._Tracker._shifted_a_row(tracker, est, left, two).any()
 
 
 def test_the_shape_model_follows_a_jaw_that_one_affine_map_cannot():
