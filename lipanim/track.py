@@ -499,10 +499,10 @@ class _Tracker:
                     against += bool(ok[mine] and ok[theirs])
                     if not ok[mine] or ok[theirs]:
                         continue
-                    asked += 1
                     offset = self.anchor[theirs][theirs] - self.anchor[theirs][mine]
                     if not np.isfinite(offset).all():
                         continue
+                    asked += 1  # a column that can tell
                     back = est[mine] - offset  # its own sticker, if it took theirs
                     gap = np.hypot(c[:, 0] - back[0], c[:, 1] - back[1])
                     j = int(np.argmin(gap))
