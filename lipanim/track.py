@@ -99,7 +99,7 @@ CUT_AREA = 0.9  # ... and that shows under this × its usual area (with CUT_MAJO
 PARTNER_RADII, PARTNER_SHARE = 3.0, 0.8
 RELABEL_BELOW = 10  # fewer found: labelled afresh from blobs with merged pairs split too
 DOUBLE_AREA = 0.7  # a blob under this × the median area is one sticker, not two merged
-ROW_HOLD = (2.0, 0.3)  # an outer upper marker's offset from a tracked neighbour kept: radii, share
+ROW_HOLD = (2.0, 0.15)  # an outer upper marker's offset from a tracked neighbour kept: radii, share
 BACKWARD_AFTER = 60  # frames tracked forward before the ones before the first good frame
 DEFAULTS = TrackConfig()
 log = logging.getLogger("lipanim")
@@ -386,8 +386,10 @@ class _Tracker:
         lip and the corners far while they are lost, the upper lip's outer row hardly moves
         from its neighbours. On 42 sessions: detection +0.7 points, identity swaps 3 → 1,
         hidden markers reported 555 → 543. Letting them back without a tracked neighbour
-        brings column shifts (one on its neighbour's sticker, 62 px off); letting the lower
-        lip's and the corners back too, a lip's thickness shifts (5-11 swaps)."""
+        brings column shifts (one on its neighbour's sticker, 62 px off), and so does 30 %
+        of the offset after a long loss (the other face puckering: 95 px off, 5 swaps);
+        letting the lower lip's and the corners back too, a lip's thickness shifts (5-11
+        swaps)."""
         held = np.zeros(N_MARKERS, dtype=bool)
         radii, share = ROW_HOLD
         for mine in _OUTER_UPPER:

@@ -80,7 +80,7 @@ def test_a_marker_coming_back_alone_in_its_column_waits_for_its_partner():
 def test_the_upper_lips_outer_markers_come_back_alone_held_by_their_row():
     """The upper lip's inner row hides under the lip for seconds (a wide mouth, lips rolled
     in): its outer markers come back without their layer partners when their offset from a
-    tracked neighbour on the outer contour is what it was (within 2 radii or 30 %); one
+    tracked neighbour on the outer contour is what it was (within 2 radii or 15 %); one
     that comes back a column off (on its neighbour's sticker) is not held."""
     from types import SimpleNamespace
 
