@@ -27,11 +27,10 @@ from lipanim.config import TrackConfig
 from lipanim.evaluate import evaluate
 from lipanim.session import load_truth
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
+ROOT = Path(__file__).resolve().parents[1]
+sys.path[:0] = [str(ROOT / "bench"), str(ROOT)]
 from made import generator_digest, is_current, mark_made  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 from tests.trackframes import mouth_motion, render  # noqa: E402
 
 OUT = Path(__file__).resolve().parent / "out"

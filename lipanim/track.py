@@ -329,7 +329,9 @@ class _Tracker:
             == np.arange(N_MARKERS)
         ok = _plausible(est, ok, pred, self.radius)
         if clean is None:
-            ok &= ~(_alone_in_its_column(ok, seen) & ~self._held_by_its_row(est, ok, seen))
+            alone = _alone_in_its_column(ok, seen)
+            if alone.any():
+                ok &= ~(alone & ~self._held_by_its_row(est, ok, seen))
             ok &= ~self._off_its_partner(est, ok, seen)
             ok &= ~self._over_a_lost_one(est, pred, ok)
             ok &= ~self._shifted_a_row(est, ok, blobs)
@@ -398,11 +400,10 @@ class _Tracker:
             for other in (mine - 1, mine + 1):
                 if not (ok[other] and seen[other]):
                     continue
-                before = self.anchor[mine][mine] - self.anchor[mine][other]
-                if not np.isfinite(before).all():
-                    continue
-                change = np.linalg.norm(est[mine] - est[other] - before)
-                held[mine] |= change < max(radii * self.radius, share * np.linalg.norm(before))
+                before, change = _offset_change(self.anchor, est, mine, other)
+                if before is not None:
+                    held[mine] |= np.linalg.norm(change) < max(radii * self.radius,
+                                                               share * np.linalg.norm(before))
         return held
 
     def _off_its_partner(self, est: np.ndarray, ok: np.ndarray, seen: np.ndarray) -> np.ndarray:
@@ -425,10 +426,9 @@ class _Tracker:
             for mine, other in ((a, b), (b, a)):
                 if not (ok[mine] and not seen[mine] and ok[other]):
                     continue
-                before = self.anchor[mine][mine] - self.anchor[mine][other]
-                if not np.isfinite(before).all():
+                before, change = _offset_change(self.anchor, est, mine, other)
+                if before is None:
                     continue
-                change = est[mine] - est[other] - before
                 length = np.linalg.norm(before)
                 across = abs(change[0] * before[1] - change[1] * before[0]) / max(length, 1e-9)
                 off[mine] = (np.linalg.norm(change) > max(PARTNER_RADII * self.radius,
@@ -753,6 +753,16 @@ def _lips_apart(pred: np.ndarray, velocity: np.ndarray, *, slack: float) -> np.n
     out[_UPPER, 1] -= overlap * upper / (upper + lower)
     out[_LOWER, 1] += overlap * lower / (upper + lower)
     return out
+
+
+def _offset_change(anchor: np.ndarray, est: np.ndarray, mine: int, other: int):
+    """(offset (2,) px of marker ``mine`` from ``other`` when ``mine`` was last seen (its
+    ``anchor`` row, (16, 16, 2) px), its change (2,) px to ``est`` (16, 2) px now), or
+    (None, None) where ``other`` was not seen then."""
+    before = anchor[mine][mine] - anchor[mine][other]
+    if not np.isfinite(before).all():
+        return None, None
+    return before, est[mine] - est[other] - before
 
 
 def _alone_in_its_column(found: np.ndarray, seen: np.ndarray) -> np.ndarray:
