@@ -38,8 +38,10 @@ Per frame:
    ``min_area_ratio`` of its usual area (partly hidden), lost its contrast, moved more than
    the gate from its aligned prediction, is nearer another marker's prediction than its own,
    breaks the contour's order (an upper-lip marker below its lower-lip partner, an inner
-   corner outside its outer one), sits within 1.3 radii of another found marker (one
-   sticker mostly over the other: which is which cannot be told), moves with the other lip,
+   corner outside its outer one; up and left in the mouth's axes, its corners level when
+   labelled, so a camera rolled about its axis tracks as an upright one), sits within 1.3
+   radii of another found marker (one sticker mostly over the other: which is which cannot
+   be told), moves with the other lip,
    overlaps where a lost marker should be, comes back from a loss while its partner in
    the other layer of its lip is missing or far from (or to the side of) where it was from
    that partner (the partner missing is fine for an upper outer marker held by its row:
@@ -117,6 +119,7 @@ class TrackingError(ValueError):
 def label_markers(centres: np.ndarray) -> np.ndarray:
     """(16,) indices into ``centres`` (16, 2) px giving the SPEC order (§2).
 
+    In the mouth's own axes (:func:`_levelled`: its corners level, for a rolled camera).
     Outer contour: the points on the convex hull, completed to 8 by the points farthest above
     or below the centroid (a Cupid's bow puts the upper middle marker inside the hull), or cut
     to 8 by dropping the hull points nearest the centroid in coordinates scaled by the points'
@@ -128,6 +131,7 @@ def label_markers(centres: np.ndarray) -> np.ndarray:
     centres = np.asarray(centres, dtype=np.float64)
     if centres.shape != (N_MARKERS, 2):
         raise ValueError(f"label_markers needs (16, 2) centres, got {centres.shape}")
+    centres = _levelled(centres)
     q = (centres - centres.mean(axis=0)) / np.maximum(np.ptp(centres, axis=0), 1e-9)
     hull = list(cv2.convexHull(centres.astype(np.float32), returnPoints=False).ravel())
     rest = [i for i in np.argsort(-np.abs(q[:, 1])) if i not in hull]
@@ -139,6 +143,31 @@ def label_markers(centres: np.ndarray) -> np.ndarray:
     outer = np.array(sorted(hull))
     inner = np.setdiff1d(np.arange(N_MARKERS), outer)
     return np.concatenate([_contour_order(centres, outer), _contour_order(centres, inner)])
+
+
+def _levelling(left: np.ndarray, right: np.ndarray) -> np.ndarray:
+    """(2, 2): ``points @`` it turns (N, 2) px about the origin so that the line from
+    ``left`` to ``right`` (2,) px (the mouth's corners) is level, pointing right."""
+    dx, dy = right - left
+    length = np.hypot(dx, dy)
+    if not length > 1e-9:
+        return np.eye(2)
+    c, s = dx / length, dy / length
+    return np.array([[c, -s], [s, c]])
+
+
+def _levelled(centres: np.ndarray) -> np.ndarray:
+    """``centres`` (N, 2) px turned about their mean until the line through the leftmost and
+    the rightmost (the mouth's corners) is level, twice: a camera rolled about its axis
+    (mounted askew, a head tilted) labels as an upright one. The image's x order alone
+    mislabels the rendered sessions from 20° of roll; levelled, every frame of clean and
+    noisy labels as upright to 30° (beyond, the leftmost point of an open mouth may be a
+    lip's, not a corner: 90 % at 40°)."""
+    turned = centres - centres.mean(axis=0)
+    for _ in range(2):
+        turned = turned @ _levelling(turned[np.argmin(turned[:, 0])],
+                                     turned[np.argmax(turned[:, 0])])
+    return turned
 
 
 def _contour_order(centres: np.ndarray, members: np.ndarray) -> np.ndarray:
@@ -200,6 +229,9 @@ class _Tracker:
         self.stride = cfg.stride or (2 if self.radius >= 3.5 else 1)
         self.sigma = float(np.ptp(centres[:, 0])) / 3.0 + 1e-9
         self.weights = colour_weights(cfg.marker_colour)
+        # image → the mouth's own axes (its corners level): the checks of which marker lies
+        # above or left of which hold in those, for a camera rolled about its axis too
+        self.level = _levelling(centres[0], centres[4])
         self.history = deque([centres.ravel()], maxlen=300)
         self._model, self._model_age = None, 0
         self._split_skip = False  # the last try at labelling with merged pairs split failed
@@ -213,8 +245,9 @@ class _Tracker:
         all 16 (mean + 4 principal modes, ridge fit), or, with too little history, a weighted
         affine map of the configuration when the marker was last seen. Then the lips are
         kept from passing through each other (:func:`_lips_apart`)."""
-        return _lips_apart(self._extrapolate(), self.pos - self.prev,
-                           slack=2.0 * self.radius)
+        apart = _lips_apart(self._extrapolate() @ self.level,
+                            (self.pos - self.prev) @ self.level, slack=2.0 * self.radius)
+        return apart @ self.level.T
 
     def _extrapolate(self) -> np.ndarray:
         """Each marker's prediction on its own (see :meth:`predict`)."""
@@ -304,7 +337,8 @@ class _Tracker:
             moved = np.linalg.norm(est - pred, axis=1)
             ok = area >= cfg.min_area_ratio * self.ref_area
             everyone = np.ones(N_MARKERS, dtype=bool)
-            if (not _plausible(est, everyone, est, self.radius).all()
+            if (not _plausible(est @ self.level, everyone, est @ self.level,
+                               self.radius).all()
                     or (label_markers(est) != np.arange(N_MARKERS)).any()):
                 clean = None  # the geometry does not read as two lip contours: track
             elif lost:
@@ -327,7 +361,7 @@ class _Tracker:
         # each marker nearest its own prediction (else it took a neighbour's sticker)
         ok &= np.argmin(np.linalg.norm(est[:, None] - pred[None], axis=-1), axis=1) \
             == np.arange(N_MARKERS)
-        ok = _plausible(est, ok, pred, self.radius)
+        ok = _plausible(est @ self.level, ok, pred @ self.level, self.radius)
         if clean is None:
             alone = _alone_in_its_column(ok, seen)
             if alone.any():
@@ -543,7 +577,7 @@ class _Tracker:
             near = np.flatnonzero(np.linalg.norm(free - est[have], axis=1) < 2.5 * radius)
             if len(near) == 1:
                 two = np.stack([est[have], free[near[0]]])
-                two = two[np.argsort(two[:, axis])]
+                two = two[np.argsort((two @ self.level)[:, axis])]
                 c, a, pk, _, _ = refine_centres(frame, two, self.shapes[pair],
                                                 weights=self.weights, iterations=3, reach=1.5)
                 if ((a >= self.cfg.min_area_ratio * self.ref_area[pair]).all()
@@ -566,11 +600,12 @@ class _Tracker:
             two = np.stack([middle - 0.5 * offset, middle + 0.5 * offset])
             if lost == first:
                 two = two[::-1]
-            two = two[np.argsort(two[:, axis])]
+            two = two[np.argsort((two @ self.level)[:, axis])]
             fitted, shapes, residual = fit_overlapping_pair(frame, two, self.shapes[pair],
                                                             weights=self.weights)
             sizes = np.pi * 4.0 * np.sqrt(np.abs(np.linalg.det(shapes)))
-            if (residual < 0.3 and fitted[0, axis] < fitted[1, axis]
+            levelled = fitted @ self.level
+            if (residual < 0.3 and levelled[0, axis] < levelled[1, axis]
                     and np.linalg.norm(fitted[1] - fitted[0]) > 0.3 * np.linalg.norm(offset)
                     and np.all((sizes > 0.6 * self.ref_area[pair])
                                & (sizes < 1.6 * self.ref_area[pair]))):
@@ -580,7 +615,7 @@ class _Tracker:
                 est[pair], area[pair], peak[pair], ok[pair] = c, a, pk, True
             else:
                 ok[have] = False
-        ok = _plausible(est, ok, pred, self.radius)
+        ok = _plausible(est @ self.level, ok, pred @ self.level, self.radius)
         return est, area, peak, ok
 
     def _align(self, pred: np.ndarray, seen: np.ndarray, blobs: Blobs) -> np.ndarray:
@@ -653,6 +688,9 @@ _ABOVE_PAIRS, _LEFT_PAIRS = np.array(_ABOVE).T, np.array(_LEFT).T  # (2, P): fir
 def _plausible(points: np.ndarray, found: np.ndarray, guess: np.ndarray,
                radius: float) -> np.ndarray:
     """(16,) bool: which of the ``found`` markers at ``points`` (16, 2) px to keep.
+
+    ``points`` and ``guess`` are in the mouth's own axes (its corners level:
+    :func:`_levelling`), in which up and left mean the same whatever the camera's roll.
 
     Dropped: both markers of a pair in the wrong order (an upper-lip marker below its
     lower-lip partner, an inner corner outside its outer one; a partner that is not found
@@ -835,6 +873,7 @@ def _without_strays(blobs: Blobs) -> Blobs:
 def _labels_plausibly(blobs: Blobs) -> bool:
     """Whether 16 blobs labelled by :func:`label_markers` read as two lip contours."""
     labelled = blobs.centres[label_markers(blobs.centres)]
+    labelled = labelled @ _levelling(labelled[0], labelled[4])
     radius = float(np.sqrt(_median(blobs.areas) / np.pi))
     return bool(_plausible(labelled, np.ones(N_MARKERS, dtype=bool), labelled, radius).all())
 

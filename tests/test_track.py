@@ -298,11 +298,31 @@ def test_labels_follow_the_spec_order_whatever_the_detection_order(scene):
         shuffle = rng.permutation(16)
         order = tr.label_markers(truth[frame][shuffle])
         np.testing.assert_array_equal(shuffle[order], np.arange(16))
-    # a mouth turned by 15 degrees still starts at its left corner
-    a = np.radians(15)
+    # a camera rolled about its axis (mounted askew, a head tilted): the same labels (the
+    # image's x order alone mislabels this mouth at 40 degrees, the rendered sessions' at 20)
+    for degrees in (15, 30, -30, 40):
+        a = np.radians(degrees)
+        rot = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+        for frame in (0, 17, 40):
+            turned = (truth[frame] - 320) @ rot.T + 320
+            np.testing.assert_array_equal(tr.label_markers(turned), np.arange(16),
+                                          err_msg=f"{degrees} degrees, frame {frame}")
+
+
+@pytest.mark.parametrize("degrees", [35, -35])
+def test_a_rolled_camera_keeps_every_marker(scene, degrees):
+    # which marker lies above or left of which is checked in the mouth's own axes: in the
+    # image's, the corners of a mouth rolled by 35 degrees read as out of order (and were
+    # dropped: 96 % found)
+    truth, visible = scene
+    a = np.radians(degrees)
     rot = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
-    turned = (truth[0] - 320) @ rot.T + 320
-    np.testing.assert_array_equal(tr.label_markers(turned), np.arange(16))
+    turned = (truth - [320, 240]) @ rot.T + [320, 240]
+    points, _ = tr.track(render(turned, visible, noise=2.0), config=TrackConfig())
+    result = evaluate(points, turned, visible)
+    assert result["identity_swaps"] == 0 and result["false_detections"] == 0
+    assert result["detection_rate"] > 0.995
+    assert result["rmse_px_all"] < 0.05
 
 
 def test_noiseless_tracking_is_sub_pixel_and_keeps_identities(scene):

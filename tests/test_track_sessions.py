@@ -6,6 +6,8 @@ the tests named ``test_goal_*`` are issue 5's goals.
 
 from pathlib import Path
 
+import cv2
+import numpy as np
 import pytest
 
 from lipanim import track as tr
@@ -66,3 +68,25 @@ def test_goal_no_swaps(name):
 @pytest.mark.parametrize("name", ["clean", "noisy", "hard"])
 def test_goal_occluded_markers_reported_lost(name):
     assert _result(name)["false_detections"] == 0
+
+
+@pytest.mark.parametrize("degrees", [30, -30])
+def test_a_camera_rolled_about_its_axis_tracks_as_an_upright_one(degrees):
+    # a helmet camera mounted askew, a head tilted: the clean session turned about the image
+    # centre. The image's x order alone labelled no frame right beyond 20 degrees.
+    folder = SESSIONS / "clean"
+    if not (folder / "video.mp4").exists():
+        pytest.skip(f"no sample session {folder}")
+    truth = load_truth(folder / "truth.json")
+    frames = list(video.read_frames(folder / "video.mp4"))
+    h, w = frames[0].shape[:2]
+    turn = cv2.getRotationMatrix2D(((w - 1) / 2, (h - 1) / 2), degrees, 1.0)
+    turned = truth.points2d @ turn[:, :2].T + turn[:, 2]
+    for frame in range(0, len(turned), 10):
+        np.testing.assert_array_equal(tr.label_markers(turned[frame]), np.arange(16))
+    points, _ = tr.track(cv2.warpAffine(f, turn, (w, h), borderMode=cv2.BORDER_REFLECT)
+                         for f in frames)
+    result = evaluate(points, turned, truth.visible)
+    assert result["identity_swaps"] == 0
+    assert result["rmse_px_all"] < 0.2
+    assert result["detection_rate"] > 0.9
