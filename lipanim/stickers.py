@@ -34,14 +34,20 @@ class Blobs:
 # Colour
 
 
-def compiled_already() -> bool:
-    """Whether numba's cache on disk holds the compiled kernels (else their first use in a
-    process compiles them, ~6 s once per install). True where it cannot be told (numba's
-    cache internals differ)."""
-    try:
-        return bool(_refine._cache._cache_file._load_index())
-    except Exception:  # noqa: BLE001 — only a log line depends on it
-        return True
+def warm_up() -> None:
+    """Run every kernel once, on two touching discs in a small frame: the first use after an
+    install compiles them (6-13 s), later ones load them from numba's cache on disk."""
+    ys, xs = np.mgrid[:32, :48]
+    frame = np.full((32, 48, 3), (222, 171, 143), dtype=np.uint8)
+    centres = np.array([[18.0, 16.0], [29.0, 16.0]])
+    for x, y in centres:
+        frame[(xs - x) ** 2 + (ys - y) ** 2 <= 36] = (16, 224, 48)
+    cfg = TrackConfig()
+    weights = colour_weights(cfg.marker_colour)
+    shapes = circle_shapes(np.full(2, 6.0))
+    detect_blobs(frame, cfg, roi=(0, 0, 48, 32), stride=2)
+    refine_centres(frame, centres, shapes, weights=weights)
+    fit_overlapping_pair(frame, centres, shapes, weights=weights, iterations=2)
 
 
 def colour_weights(colour: str) -> np.ndarray:

@@ -425,9 +425,10 @@ def _live_keys(frames, fps: float, model, config: Config, camera, size, *, pace:
     since its first frame was read: a camera drops frames when the reader falls behind).
     ``pace``: no faster than ``fps`` (a file played as a camera would be)."""
     from lipanim import animate, lift
-    from lipanim.track import track_live
+    from lipanim.track import prepare_kernels, track_live
 
     cfg = config.animate
+    prepare_kernels()
     tracked = track_live(frames, config=config.track)
     pose, tracked = _calibrated(tracked, model.rest_markers, camera, size, cfg.fov_deg)
     if cfg.depth == "prior":

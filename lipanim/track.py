@@ -65,6 +65,7 @@ predicts lost markers).
 
 import itertools
 import logging
+import threading
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator
 
@@ -87,6 +88,7 @@ from lipanim.stickers import (
     ellipse_frames,
     fit_overlapping_pair,
     refine_centres,
+    warm_up,
 )
 
 _FAR = 1e12
@@ -1112,13 +1114,25 @@ def summary_text(points: np.ndarray, confidence: np.ndarray) -> str:
 # I/O edge
 
 
+def prepare_kernels() -> None:
+    """Compile (or load from the cache) the tracking kernels before the first frame, saying
+    so when that takes over 2 s (the first use after an install: 6-13 s; loading them from
+    the cache takes ~0.4 s)."""
+    notice = threading.Timer(2.0, log.info,
+                             ["compiling the tracking kernels (once per install, ~10 s)"])
+    notice.start()
+    try:
+        warm_up()
+    finally:
+        notice.cancel()
+
+
 def track_video(path, config: TrackConfig = DEFAULTS, *, progress: bool = False) -> Tracks:
     """Track the markers of the video at ``path`` (InputError naming the file if it cannot)."""
-    from lipanim import stickers, video
+    from lipanim import video
 
     info = video.probe(path)
-    if not stickers.compiled_already():
-        log.info("compiling the tracking kernels (once per install, ~6 s)")
+    prepare_kernels()
     with progress_bar(progress and info.frames > 300, info.frames, "tracking") as advance:
         try:
             points, confidence = track(video.read_frames(path), config=config,

@@ -601,7 +601,7 @@ def test_track_and_eval_commands(run, scene, tmp_path):
 
 
 def test_track_says_when_it_compiles_its_kernels(scene, tmp_path):
-    """The first `lipanim track` after an install compiles the kernels (~6 s, no frame
+    """The first `lipanim track` after an install compiles the kernels (6-13 s, no frame
     tracked yet): it says so; the next one finds them compiled and does not."""
     import os
     import subprocess
