@@ -1,14 +1,14 @@
-"""Tracking on 22 short synthetic sessions beyond the sample ones (`make stress`).
+"""Tracking on 24 short synthetic sessions beyond the sample ones (`make stress`).
 
 Each ``bench/stress/NAME.yaml`` overrides the default synth settings: stickers smaller and
-larger, another sticker shade and hue, darker skin, dim light, the camera nearer, farther and
-to the side, heavy noise, motion blur in fast speech, the MediaPipe face with noise and blur,
-occlusion with extreme shapes; ``*_s2.yaml`` are six of those again with other seeds (held out
-while session 6 changed the tracker). They stand in for videos from other generators (issue
-5's acceptance). Sessions are made once with ``lipanim synth`` into ``bench/out/stress/NAME``
-(made again when their settings or the generator's code change; 5 s each, ~20 min for all on
-2 cores), then tracked and scored against their truth; the table goes to stdout and
-``bench/out/stress.md``.
+larger, another sticker shade and hue, darker skin, dim light, the camera nearer, farther,
+to the side and rolled about its axis, heavy noise, motion blur in fast speech, the
+MediaPipe face with noise and blur, occlusion with extreme shapes; ``*_s2.yaml`` are six of
+those again with other seeds (held out while session 6 changed the tracker). They stand in
+for videos from other generators (issue 5's acceptance). Sessions are made once with
+``lipanim synth`` into ``bench/out/stress/NAME`` (made again when their settings or the
+generator's code change; 5 s each, ~20 min for all on 2 cores), then tracked and scored
+against their truth; the table goes to stdout and ``bench/out/stress.md``.
 """
 
 import subprocess

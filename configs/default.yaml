@@ -80,6 +80,7 @@ synth:  # Synthetic helmet-camera sessions with ground truth (`lipanim synth`, S
   distance: 0.12  # camera distance from the mouth centre (m)
   elevation_deg: 5.0  # camera direction above (+) or below (-) the face's forward axis (degrees)
   azimuth_deg: 0.0  # camera direction towards the mouth's right corner outer_4 (+) or left (degrees)
+  roll_deg: 0.0  # camera turned about its viewing axis (degrees; +: the image turns clockwise)
   marker_color: '#10e030'  # colour of the marker stickers (sRGB hex)
   marker_radius: 0.0015  # radius of the round marker stickers (m)
   skin: '#deab8f'  # colour of the face (sRGB hex)

@@ -57,6 +57,9 @@ def check_settings(cfg: SynthConfig) -> None:
         raise InputError(f"synth.fov_deg must be < 170, got {cfg.fov_deg:g}")
     if not -80 <= cfg.elevation_deg <= 80 or not -80 <= cfg.azimuth_deg <= 80:
         raise InputError("synth.elevation_deg and synth.azimuth_deg must be within ±80°")
+    if not -90 < cfg.roll_deg < 90:
+        raise InputError(f"synth.roll_deg must be within ±90° (the mouth upright in the "
+                         f"image), got {cfg.roll_deg:g}")
     if cfg.crf > 51:
         raise InputError(f"synth.crf must be 0 … 51, got {cfg.crf}")
     if cfg.blur_samples % 2 == 0:
@@ -95,13 +98,16 @@ def helmet_camera(
     distance: float,
     elevation_deg: float = 0.0,
     azimuth_deg: float = 0.0,
+    roll_deg: float = 0.0,
 ):
     """A head-fixed camera looking at the mouth centre: ``render.Camera``.
 
     ``rest_markers`` (16, 3) m give the mouth centre (centroid of the outer contour). The
     camera sits ``distance`` m from it along the face's forward axis (+Z, SPEC §2) turned by
     ``elevation_deg`` (negative: below the mouth, looking up) and ``azimuth_deg`` (positive:
-    towards +X, the side of the right corner outer_4), upright (+Y is image up). ``fov_deg`` is
+    towards +X, the side of the right corner outer_4), upright (+Y is image up) or turned
+    about its viewing axis by ``roll_deg`` (positive: the image turns clockwise, the right
+    corner outer_4 lower than the left; a camera mounted askew). ``fov_deg`` is
     the horizontal field of view; square pixels, principal point at the image centre, no
     distortion.
     """
@@ -115,7 +121,10 @@ def helmet_camera(
     z = -direction
     x = np.cross(-up, z)  # camera x ≈ right, y = z × x ≈ −up (down)
     x /= np.linalg.norm(x)
-    R = np.stack([x, np.cross(z, x), z])
+    y = np.cross(z, x)
+    r = math.radians(roll_deg)
+    x, y = math.cos(r) * x - math.sin(r) * y, math.sin(r) * x + math.cos(r) * y
+    R = np.stack([x, y, z])
     f = (width / 2) / math.tan(math.radians(fov_deg) / 2)
     K = np.array([[f, 0.0, (width - 1) / 2], [0.0, f, (height - 1) / 2], [0.0, 0.0, 1.0]])
     return Camera(K=K, R=R, t=-R @ eye, width=int(width), height=int(height))
@@ -381,7 +390,8 @@ def camera_for(model, cfg: SynthConfig):
     """The session's camera for ``model`` (a ``face.FaceModel``) and settings."""
     return helmet_camera(model.rest_markers, width=cfg.width, height=cfg.height,
                          fov_deg=cfg.fov_deg, distance=cfg.distance,
-                         elevation_deg=cfg.elevation_deg, azimuth_deg=cfg.azimuth_deg)
+                         elevation_deg=cfg.elevation_deg, azimuth_deg=cfg.azimuth_deg,
+                         roll_deg=cfg.roll_deg)
 
 
 def motion(cfg: SynthConfig, rest_markers: np.ndarray, times: np.ndarray) -> np.ndarray:

@@ -205,6 +205,8 @@ class SynthConfig:
         5.0, "camera direction above (+) or below (-) the face's forward axis (degrees)")
     azimuth_deg: float = _setting(
         0.0, "camera direction towards the mouth's right corner outer_4 (+) or left (degrees)")
+    roll_deg: float = _setting(
+        0.0, "camera turned about its viewing axis (degrees; +: the image turns clockwise)")
     marker_color: str = _setting("#10e030", "colour of the marker stickers (sRGB hex)")
     marker_radius: float = _setting(0.0015, "radius of the round marker stickers (m)", above=0)
     skin: str = _setting("#deab8f", "colour of the face (sRGB hex)")

@@ -213,6 +213,21 @@ def test_bad_input_is_one_clear_line_and_writes_nothing(run, tmp_path, args, mes
     assert list(tmp_path.iterdir()) == []
 
 
+def test_a_rolled_camera_turns_the_image_clockwise_about_its_centre():
+    rest = synth.default_rest()
+    upright, rolled = (capture.helmet_camera(rest, width=640, height=480, fov_deg=45,
+                                             distance=0.12, roll_deg=r) for r in (0.0, 25.0))
+    a = np.radians(25.0)
+    clockwise = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])  # y is down
+    centre = upright.K[:2, 2]
+    np.testing.assert_allclose(rolled.project(rest),
+                               (upright.project(rest) - centre) @ clockwise.T + centre,
+                               atol=1e-9)
+    assert rolled.project(rest)[4, 1] > rolled.project(rest)[0, 1]  # the right corner lower
+    with pytest.raises(InputError, match="roll_deg must be within"):
+        capture.check_settings(dataclasses.replace(SynthConfig(), roll_deg=95.0))
+
+
 def test_bad_out_folder(run, tmp_path):
     afile = tmp_path / "file"
     afile.write_text("x")

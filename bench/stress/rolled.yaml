@@ -1,0 +1,5 @@
+synth:
+  duration: 5.0
+  roll_deg: 25.0
+  noise: true
+  seed: 71
