@@ -104,6 +104,7 @@ PARTNER_RADII, PARTNER_SHARE = 3.0, 0.8
 RELABEL_BELOW = 10  # fewer found: labelled afresh from blobs with merged pairs split too
 DOUBLE_AREA = 0.7  # a blob under this × the median area is one sticker, not two merged
 ROW_HOLD = (2.0, 0.15)  # an outer upper marker's offset from a tracked neighbour kept: radii, share
+LEVEL_DEG = 1.0  # corners level within this (degrees): the image's axes are the mouth's
 BACKWARD_AFTER = 60  # frames tracked forward before the ones before the first good frame
 DEFAULTS = TrackConfig()
 log = logging.getLogger("lipanim")
@@ -149,10 +150,12 @@ def label_markers(centres: np.ndarray) -> np.ndarray:
 
 def _levelling(left: np.ndarray, right: np.ndarray) -> np.ndarray:
     """(2, 2): ``points @`` it turns (N, 2) px about the origin so that the line from
-    ``left`` to ``right`` (2,) px (the mouth's corners) is level, pointing right."""
+    ``left`` to ``right`` (2,) px (the mouth's corners) is level, pointing right; the identity
+    within :data:`LEVEL_DEG` (a mouth's own asymmetry: upright video is tracked in the
+    image's axes, as the checks were tuned)."""
     dx, dy = right - left
     length = np.hypot(dx, dy)
-    if not length > 1e-9:
+    if not length > 1e-9 or (dx > 0 and abs(dy) <= np.tan(np.radians(LEVEL_DEG)) * dx):
         return np.eye(2)
     c, s = dx / length, dy / length
     return np.array([[c, -s], [s, c]])
