@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
 NODE_STAMP := node_modules/.installed-stamp
 
-.PHONY: help install demo test lint bench stress regress clean
+.PHONY: help install demo test lint bench stress perturb regress clean
 
 help: ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-8s %s\n", $$1, $$2}'
@@ -36,6 +36,9 @@ bench: $(STAMP) ## benchmarks: prints and writes bench/out/results.md
 
 stress: $(STAMP) ## tracking on 24 harder synthetic sessions (made once, ~20 min): bench/out/stress.md
 	$(BIN)/python bench/stress.py
+
+perturb: $(STAMP) ## tracking on clean and hard with their frames changed (~1 min): bench/out/perturb.md
+	$(BIN)/python bench/perturb.py
 
 regress: $(STAMP) ## every sample session through the pipeline, errors vs thresholds
 	$(BIN)/lipanim regress --out regress_out
