@@ -391,9 +391,6 @@ def calibrate_command(config, video_path, out_path, mesh_path, markers_path, mod
     distance = float(np.linalg.norm(pose.centre - model.rest_markers.mean(axis=0)))
     log.info("pose on frame %d: %.3f px reprojection error, camera %.1f mm from the mouth "
              "-> %s", pose.frame, pose.rms, 1000 * distance, out_path)
-    if pose.rms > 2.0:
-        log.warning("the rest markers fit no early frame well (%.1f px): the video should "
-                    "start with the mouth at rest", pose.rms)
 
 
 @cli.group("stream")

@@ -74,6 +74,29 @@ def calibrate(points2d: np.ndarray, rest_markers: np.ndarray, K: np.ndarray,
     return best
 
 
+POOR_FIT_PX = 2.0  # a calibration's RMS reprojection error above this is worth a warning
+# each marker's counterpart across the mouth's middle (SPEC order): a mirrored image's labels
+MIRRORED = np.array([4, 3, 2, 1, 0, 7, 6, 5, 12, 11, 10, 9, 8, 15, 14, 13])
+
+
+def looks_mirrored(points2d: np.ndarray, rest_markers: np.ndarray, pose: Pose) -> float | None:
+    """RMS px of the best calibration of the tracks ``points2d`` (T, 16, 2) mirrored left to
+    right about the principal point (each label swapped with its counterpart across the
+    mouth) when that fits under half as far off as ``pose`` did, and ``pose`` fits poorly
+    (over :data:`POOR_FIT_PX`): the video is likely mirrored (a selfie camera's recording).
+    Else None. A symmetric face cannot tell; a scanned one can (the template's clean session
+    flipped: 5.45 px as it is, 0.58 mirrored back)."""
+    if not pose.rms > POOR_FIT_PX:
+        return None
+    back = points2d[:, MIRRORED].copy()
+    back[..., 0] = 2.0 * pose.K[0, 2] - back[..., 0]
+    try:
+        rms = calibrate(back, rest_markers, pose.K, pose.dist).rms
+    except ValueError:
+        return None
+    return rms if rms < 0.5 * pose.rms else None
+
+
 def _solve_pnp(image_points, rest_markers, K, dist, frame: int) -> Pose:
     import cv2
 

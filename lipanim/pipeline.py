@@ -55,6 +55,9 @@ def animate_file(input_path, model: FaceModel, config: Config, outputs: list, *,
                                                 key_rate=cfg.key_rate)
             log.info("camera calibrated on frame %d: reprojection error %.3f px",
                      motion.pose.frame, motion.pose.rms)
+            warn_if_poor_fit(tracks.points, model.rest_markers, motion.pose, "the rest "
+                             "markers fit no early frame well (%.1f px): depths will be "
+                             "off; track a video that starts at rest, or give --camera")
         times, markers = animate.interpolate_motion(motion, config, cfg.fps)
     except ValueError as e:
         raise in_file(input_path, str(e)) from None
@@ -65,6 +68,21 @@ def animate_file(input_path, model: FaceModel, config: Config, outputs: list, *,
              len(times), cfg.fps, model.path.name, time.perf_counter() - started,
              ", ".join(str(p) for p in written))
     return AnimateResult(cache=cache, motion=motion, rig=rig, outputs=written)
+
+
+def warn_if_poor_fit(points2d, rest_markers, pose: lift.Pose, advice: str) -> None:
+    """A warning when the calibration ``pose`` fits the tracks ``points2d`` (T, 16, 2) px
+    poorly (over ``lift.POOR_FIT_PX``): that the video looks mirrored when the tracks
+    mirrored back fit far better (:func:`lift.looks_mirrored`), else ``advice`` (with a %.1f
+    for the error)."""
+    mirrored = lift.looks_mirrored(points2d, rest_markers, pose)
+    if mirrored is not None:
+        log.warning("the rest markers fit the first frames %.1f px off, the same tracks "
+                    "mirrored left to right %.1f px: the video looks mirrored (a selfie "
+                    "camera's?); flip it (ffmpeg -vf hflip) and track again", pose.rms,
+                    mirrored)
+    elif pose.rms > lift.POOR_FIT_PX:
+        log.warning(advice, pose.rms)
 
 
 def intrinsics(camera_path, image_size: tuple[int, int], fov_deg: float):
@@ -91,5 +109,8 @@ def calibrate_video(video_path, model: FaceModel, config: Config, *, camera_path
         pose = lift.calibrate(tracks.points, model.rest_markers, K, dist)
     except ValueError as e:
         raise in_file(video_path, str(e)) from None
+    warn_if_poor_fit(tracks.points, model.rest_markers, pose, "the rest markers fit no "
+                     "early frame well (%.1f px): the video should start with the mouth at "
+                     "rest")
     return CameraFile(image_size=tracks.image_size, K=pose.K, dist=pose.dist, R=pose.R,
                       t=pose.t), pose

@@ -483,6 +483,7 @@ def _calibrated(tracked, rest_markers, camera, size, fov_deg: float, *, search: 
     pinhole of ``fov_deg``) on the one of the first ``search`` tracked frames the rest
     markers fit best, as `animate` does (those frames are held back meanwhile)."""
     from lipanim import lift
+    from lipanim.pipeline import warn_if_poor_fit
 
     if camera is not None and camera.posed:
         index, points, confidence = next(tracked)
@@ -497,10 +498,10 @@ def _calibrated(tracked, rest_markers, camera, size, fov_deg: float, *, search: 
     index = held_back[pose.frame][0]
     pose = replace(pose, frame=index)
     log.info("camera calibrated on frame %d: reprojection error %.3f px", index, pose.rms)
-    if pose.rms > 2.0:
-        log.warning("the mouth is not at rest in the first tracked frames (%.1f px from the "
-                    "rest markers): depths will be off; calibrate the camera on a video "
-                    "that starts at rest (lipanim calibrate) and give --camera", pose.rms)
+    warn_if_poor_fit(np.stack([p for _, p, _ in held_back]), rest_markers, pose,
+                     "the mouth is not at rest in the first tracked frames (%.1f px from the "
+                     "rest markers): depths will be off; calibrate the camera on a video "
+                     "that starts at rest (lipanim calibrate) and give --camera")
     return pose, itertools.chain(held_back, tracked)
 
 

@@ -30,6 +30,27 @@ def test_calibrate_recovers_the_pose_from_the_rest_frame():
     np.testing.assert_allclose(pose.centre, -R.T @ t, atol=2e-3)
 
 
+def test_a_mirrored_video_is_told_from_a_poor_fit():
+    K, R, t = camera()
+    rest = synth.default_rest()
+    rest[[3, 4, 5, 11, 12, 13]] += [0.0, 0.003, 0.003]  # a face is not symmetric: its right side
+    points2d = project(synth.lip_motion(np.arange(40) / 30, rest=rest, seed=2), K, R, t)
+    # a mirrored recording: every image left to right, so each label lands on its counterpart
+    mirrored = points2d[:, lift.MIRRORED].copy()
+    mirrored[..., 0] = 2 * K[0, 2] - mirrored[..., 0]
+    pose = lift.calibrate(mirrored, rest, K)
+    assert pose.rms > lift.POOR_FIT_PX
+    assert lift.looks_mirrored(mirrored, rest, pose) < 0.5
+    assert lift.looks_mirrored(points2d, rest, lift.calibrate(points2d, rest, K)) is None
+    # a symmetric face looks the same mirrored: nothing to tell (and nothing fits poorly)
+    symmetric = synth.default_rest()
+    flat = project(synth.lip_motion(np.arange(40) / 30, rest=symmetric, seed=2), K, R, t)
+    flat = flat[:, lift.MIRRORED]
+    flat[..., 0] = 2 * K[0, 2] - flat[..., 0]
+    pose = lift.calibrate(flat, symmetric, K)
+    assert pose.rms < 0.5 and lift.looks_mirrored(flat, symmetric, pose) is None
+
+
 def test_constant_depth_lift_is_exact_for_motion_parallel_to_the_image():
     K, R, t = camera()
     rest = synth.default_rest()

@@ -87,6 +87,20 @@ def test_calibrate_finds_the_helmet_cameras_pose(run, tmp_path):
     assert not (tmp_path / "bad.json").exists()
 
 
+def test_calibrate_says_when_a_video_looks_mirrored(run, tmp_path):
+    from lipanim.video import read_frames
+
+    flipped = tmp_path / "selfie.mp4"
+    with mp4_writer(flipped, fps=30, width=640, height=480) as writer:
+        for frame in itertools.islice(read_frames(CLEAN / "video.mp4"), 40):
+            writer.write(np.ascontiguousarray(frame[:, ::-1]))
+    result = run("calibrate", flipped, "-o", tmp_path / "camera.json")
+    assert result.exit_code == 0, result.stderr
+    assert "the video looks mirrored" in result.stderr and "hflip" in result.stderr
+    upright = run("calibrate", CLEAN / "video.mp4", "-o", tmp_path / "camera2.json")
+    assert "mirrored" not in upright.stderr and "fit no early frame" not in upright.stderr
+
+
 def test_a_sample_session_streamed_live_matches_the_truth_and_the_keys_sent(run, tmp_path):
     # the user's steps: calibrate on a video that starts at rest (no intrinsics known), then
     # stream with that pose
