@@ -29,7 +29,7 @@ SESSIONS = ROOT / "data" / "sample_sessions"
 OUT = ROOT / "bench" / "out"
 CHANGES = ["none", "crf:30", "crf:36", "gain:0.5", "gain:1.4", "gamma:0.6", "gamma:1.6",
            "warm:0.2", "cool:0.2", "defocus:1", "defocus:2", "vignette:0.6", "scale:0.5",
-           "scale:2", "shake:3", "shake:8", "twice:10", "drop:7", "pan:200", "pan:300",
+           "scale:2", "shake:3", "shake:8", "twice:10", "drop:7", "drop:2", "pan:200", "pan:300",
            "roll:20", "roll:30", "roll:-30", "roll:40"]
 DESCRIBED = {
     "crf": "H.264 again at crf {}", "gain": "gain {} (clipped)", "gamma": "gamma {}",
@@ -133,6 +133,8 @@ def changed(change: str, frames: list, points: np.ndarray, visible: np.ndarray, 
 
 def describe(change: str) -> str:
     kind, _, arg = change.partition(":")
+    if change == "drop:2":
+        return "every other frame dropped (15 fps)"
     return "unchanged" if kind == "none" else DESCRIBED[kind].format(arg)
 
 
