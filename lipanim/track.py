@@ -457,7 +457,11 @@ class _Tracker:
         thickens and thins, but its layers do not slide sideways: across the old offset the
         change may be no more than the radii (a short session in fast speech with motion
         blur: an upper inner marker came back 41 px to the side, on the merged mouth corner,
-        and two upper-lip markers then took their neighbours' stickers for 35 frames)."""
+        and two upper-lip markers then took their neighbours' stickers for 35 frames).
+        Where the partner was lost too when this one was last seen, the offset of the same
+        layers in the lip's other columns now stands in (:func:`_neighbours_offset`; hard at
+        15 fps: an upper inner marker back after 20 frames on its lower partner's sticker,
+        75 px off, 3 swaps → 1; nothing else changed on 62 sessions)."""
         off = np.zeros(N_MARKERS, dtype=bool)
         if seen[ok].all():
             return off
@@ -466,8 +470,11 @@ class _Tracker:
                 if not (ok[mine] and not seen[mine] and ok[other]):
                     continue
                 before, change = _offset_change(self.anchor, est, mine, other)
-                if before is None:
-                    continue
+                if before is None:  # not seen together then: as the next columns' are now
+                    before = _neighbours_offset(est, ok, mine, other)
+                    if before is None:
+                        continue
+                    change = est[mine] - est[other] - before
                 length = np.linalg.norm(before)
                 across = abs(change[0] * before[1] - change[1] * before[0]) / max(length, 1e-9)
                 off[mine] = (np.linalg.norm(change) > max(PARTNER_RADII * self.radius,
@@ -725,6 +732,8 @@ _LAYER_PAIRS = [(a, b) for a, b, _ in _PAIRS if (a < 8) != (b < 8)]
 _ACROSS_PAIRS = [(a, b) for a, b, _ in _PAIRS if a >= 8 and b >= 8]  # the lips' inner markers
 _COLUMNS = [(1, 9, 15, 7), (2, 10, 14, 6), (3, 11, 13, 5)]  # top to bottom
 _ROWS = np.array(_COLUMNS).T.ravel()  # the 12 markers in them
+_UPPER_LAYERS = [(1, 9), (2, 10), (3, 11)]  # each column's outer and inner upper-lip marker
+_LOWER_LAYERS = [(7, 15), (6, 14), (5, 13)]
 _UPPER = np.array([1, 2, 3, 9, 10, 11])
 _OUTER_UPPER = np.array([1, 2, 3])
 _LOWER = np.array([5, 6, 7, 13, 14, 15])
@@ -806,6 +815,21 @@ def _offset_change(anchor: np.ndarray, est: np.ndarray, mine: int, other: int):
     if not np.isfinite(before).all():
         return None, None
     return before, est[mine] - est[other] - before
+
+
+def _neighbours_offset(est: np.ndarray, ok: np.ndarray, mine: int, other: int):
+    """(2,) px: the mean offset now (``est`` (16, 2) px, ``ok`` found) of the layer pairs in
+    the other columns of the lip of the layer pair (``mine``, ``other``) in a column, mine
+    from other as there; None for a corner pair or where no other column's pair is found."""
+    for column, twin in ((_UPPER_LAYERS, _UPPER_LAYERS), (_LOWER_LAYERS, _LOWER_LAYERS)):
+        for k, pair in enumerate(column):
+            if set(pair) != {mine, other}:
+                continue
+            side = pair.index(mine)
+            offsets = [est[p[side]] - est[p[1 - side]] for i, p in enumerate(twin)
+                       if i != k and ok[p[0]] and ok[p[1]]]
+            return np.mean(offsets, axis=0) if offsets else None
+    return None
 
 
 def _alone_in_its_column(found: np.ndarray, seen: np.ndarray) -> np.ndarray:

@@ -174,6 +174,19 @@ def test_a_marker_found_again_away_from_its_layer_partner_is_not_trusted():
     est[9] = truth[8] + [2.0, 1.0]
     seen[9] = True  # tracked all along: the other checks decide
     assert not tr._Tracker._off_its_partner(tracker, est, ok, seen).any()
+    # its partner was lost too when it was last seen: the next columns' offsets now stand in
+    # (hard at 15 fps: inner_2 back after 20 frames on inner_6's sticker, 75 px below)
+    est, seen = truth.copy(), ok.copy()
+    seen[10] = False
+    tracker.anchor[10][2] = np.nan  # outer_2 unseen when inner_2 was last seen
+    est[10] = truth[14]  # back on the lower lip's inner sticker: dropped
+    assert list(np.flatnonzero(tr._Tracker._off_its_partner(tracker, est, ok, seen))) == [10]
+    est[10] = truth[10] + [0.0, 4.0]  # back where its lip's other columns say: kept
+    assert not tr._Tracker._off_its_partner(tracker, est, ok, seen).any()
+    est[10] = truth[14]
+    found = ok.copy()
+    found[[9, 11]] = False  # no other column to go by: the other checks decide
+    assert not tr._Tracker._off_its_partner(tracker, est, found, seen).any()
 
 
 def test_a_blurred_sticker_is_not_split_for_a_partner_predicted_across_the_open_mouth():
