@@ -461,7 +461,7 @@ class _Tracker:
         Where the partner was lost too when this one was last seen, the offset of the same
         layers in the lip's other columns now stands in (:func:`_neighbours_offset`; hard at
         15 fps: an upper inner marker back after 20 frames on its lower partner's sticker,
-        75 px off, 3 swaps → 1; nothing else changed on 62 sessions)."""
+        75 px off, 3 swaps → 1; on 56 sessions the same swaps, detection 0.8331 → 0.8329)."""
         off = np.zeros(N_MARKERS, dtype=bool)
         if seen[ok].all():
             return off
