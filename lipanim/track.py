@@ -44,7 +44,8 @@ Per frame:
    be told), moves with the other lip,
    overlaps where a lost marker should be, comes back from a loss while its partner in
    the other layer of its lip is missing or far from (or to the side of) where it was from
-   that partner (the partner missing is fine for an upper outer marker held by its row:
+   that partner (not seen with it then: from where the lip's other columns have theirs now;
+   the partner missing is fine for an upper outer marker held by its row:
    :meth:`_held_by_its_row`), sits on a blob over twice its size while a partner it touches
    is lost (it may have taken the partner's sticker), or is one of a row that may sit on the
    next row's stickers (its own show one layer back, that row lost).
@@ -821,14 +822,13 @@ def _neighbours_offset(est: np.ndarray, ok: np.ndarray, mine: int, other: int):
     """(2,) px: the mean offset now (``est`` (16, 2) px, ``ok`` found) of the layer pairs in
     the other columns of the lip of the layer pair (``mine``, ``other``) in a column, mine
     from other as there; None for a corner pair or where no other column's pair is found."""
-    for column, twin in ((_UPPER_LAYERS, _UPPER_LAYERS), (_LOWER_LAYERS, _LOWER_LAYERS)):
-        for k, pair in enumerate(column):
-            if set(pair) != {mine, other}:
-                continue
-            side = pair.index(mine)
-            offsets = [est[p[side]] - est[p[1 - side]] for i, p in enumerate(twin)
-                       if i != k and ok[p[0]] and ok[p[1]]]
-            return np.mean(offsets, axis=0) if offsets else None
+    for lip in (_UPPER_LAYERS, _LOWER_LAYERS):
+        for k, pair in enumerate(lip):
+            if set(pair) == {mine, other}:
+                side = pair.index(mine)
+                offsets = [est[p[side]] - est[p[1 - side]] for i, p in enumerate(lip)
+                           if i != k and ok[p[0]] and ok[p[1]]]
+                return np.mean(offsets, axis=0) if offsets else None
     return None
 
 
