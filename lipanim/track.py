@@ -47,8 +47,10 @@ Per frame:
    that partner (not seen with it then: from where the lip's other columns have theirs now;
    the partner missing is fine for an upper outer marker held by its row:
    :meth:`_held_by_its_row`), sits on a blob over twice its size while a partner it touches
-   is lost (it may have taken the partner's sticker), or is one of a row that may sit on the
-   next row's stickers (its own show one layer back, that row lost).
+   is lost (it may have taken the partner's sticker), is one of a row that may sit on the
+   next row's stickers (its own show one layer back, that row lost), or is on a lower lip
+   that slid along the mouth against the upper one by half the marker spacing in a frame
+   (matched a column over: the jaw hardly slides sideways).
    A marker whose sticker an edge cuts across (the other lip, a crease, an occluder:
    :func:`_cut_short`) is followed on but reported lost: the centre of what shows is off.
    A lost marker whose partner (corner pair, column pair) is found next to an unclaimed
@@ -376,6 +378,7 @@ class _Tracker:
             ok &= ~self._over_a_lost_one(est, pred, ok)
             ok &= ~self._shifted_a_row(est, ok, blobs)
             ok &= ~self._on_a_partners_blob(est, ok, blobs)
+            ok &= ~self._lower_lip_slid(est, ok, seen)
         cut = ok & _cut_short(shape, self.shapes, shared, area < CUT_AREA * self.ref_area)
         if clean is None and not ok.all():
             est, area, peak, ok = self._complete_pairs(frame, blobs, pred, est, area, peak,
@@ -562,6 +565,24 @@ class _Tracker:
                         suspects.append(mine)
                 if len(suspects) >= 2 or (len(suspects) == 1 and asked == 1 and not against):
                     drop[suspects] = True
+        return drop
+
+    def _lower_lip_slid(self, est: np.ndarray, ok: np.ndarray, seen: np.ndarray) -> np.ndarray:
+        """(16,) bool: the lower lip's found markers when, since the last frame, they moved
+        along the mouth (its corners' axis) by over half the marker spacing more than the
+        upper lip's did (medians of each lip's tracked markers): the jaw hardly slides
+        sideways, so the lower lip was matched a column over (clean under σ 8 px random
+        camera shake, the backward pass: 3 swaps → 1; hard panned half out of view 10 → 7;
+        on 56 sessions the same swaps, detection 0.8329 → 0.8336)."""
+        drop = np.zeros(N_MARKERS, dtype=bool)
+        moved = (est - self.pos) @ self.level  # NaN where not seen
+        tracked = ok & seen
+        up, low = tracked[_UPPER], tracked[_LOWER]
+        if up.sum() < 2 or low.sum() < 2:
+            return drop
+        slide = _median(moved[_LOWER][low, 0]) - _median(moved[_UPPER][up, 0])
+        if abs(slide) > 0.5 * self.spacing:
+            drop[_LOWER] = ok[_LOWER]
         return drop
 
     def _complete_pairs(self, frame, blobs: Blobs, pred, est, area, peak, ok):

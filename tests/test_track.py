@@ -189,6 +189,30 @@ def test_a_marker_found_again_away_from_its_layer_partner_is_not_trusted():
     assert not tr._Tracker._off_its_partner(tracker, est, found, seen).any()
 
 
+def test_a_lower_lip_matched_a_column_over_is_not_trusted():
+    """The jaw hardly slides sideways: a lower lip whose markers moved along the mouth half
+    the marker spacing more than the upper lip's in a frame was matched a column over
+    (clean under σ 8 px camera shake: the affine alignment put the upper lip right and the
+    lower one a column over). The camera moving, the jaw opening: kept."""
+    from types import SimpleNamespace
+
+    truth = mouth_motion(1, seed=3)[0]
+    spacing = 50.0
+    tracker = SimpleNamespace(pos=truth.copy(), level=np.eye(2), spacing=spacing)
+    ok = np.ones(16, dtype=bool)
+    slid = tr._Tracker._lower_lip_slid
+    assert not slid(tracker, truth + [30.0, -20.0], ok, ok).any()  # the camera shook
+    opened = truth.copy()
+    opened[tr._LOWER] += [3.0, 40.0]  # the jaw opened
+    assert not slid(tracker, opened, ok, ok).any()
+    shifted = truth.copy()
+    shifted[tr._LOWER] += [0.6 * spacing, 5.0]  # the lower lip a column over
+    assert list(np.flatnonzero(slid(tracker, shifted, ok, ok))) == sorted(tr._LOWER)
+    found = ok.copy()
+    found[[5, 6, 13, 14, 15]] = False  # one lower-lip marker tracked: nothing to go by
+    assert not slid(tracker, shifted, found, ok).any()
+
+
 def test_a_blurred_sticker_is_not_split_for_a_partner_predicted_across_the_open_mouth():
     """A lost upper inner marker whose lower partner shows on a blob twice a sticker's size
     (motion blur smears it): where the two touched when last seen and are predicted touching,
