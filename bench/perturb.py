@@ -9,11 +9,10 @@ against that truth; the table goes to stdout and ``bench/out/perturb.md`` (~1 mi
 2 cores).
 """
 
-import io
 import sys
+import tempfile
 from pathlib import Path
 
-import av
 import cv2
 import numpy as np
 
@@ -53,21 +52,14 @@ def _affine(frames, points, matrix, size, border=cv2.BORDER_REFLECT):
 
 
 def _reencoded(frames, crf: int, fps: float):
-    """``frames`` through libx264 (yuv420p) at ``crf`` and back."""
+    """``frames`` through H.264 at ``crf`` (:func:`lipanim.video.mp4_writer`) and back."""
     h, w = frames[0].shape[:2]
-    buffer = io.BytesIO()
-    with av.open(buffer, "w", format="mp4") as out:
-        stream = out.add_stream("libx264", rate=int(round(fps)))
-        stream.width, stream.height, stream.pix_fmt = w, h, "yuv420p"
-        stream.options = {"crf": str(crf)}
-        for frame in frames:
-            for packet in stream.encode(av.VideoFrame.from_ndarray(frame, format="rgb24")):
-                out.mux(packet)
-        for packet in stream.encode():
-            out.mux(packet)
-    buffer.seek(0)
-    with av.open(buffer) as back:
-        return [f.to_ndarray(format="rgb24") for f in back.decode(video=0)]
+    with tempfile.TemporaryDirectory() as folder:
+        path = Path(folder) / "again.mp4"
+        with video.mp4_writer(path, fps=fps, width=w, height=h, crf=crf) as writer:
+            for frame in frames:
+                writer.write(frame)
+        return list(video.read_frames(path))
 
 
 def changed(change: str, frames: list, points: np.ndarray, visible: np.ndarray, fps: float):
