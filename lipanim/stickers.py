@@ -139,6 +139,29 @@ def detect_blobs(frame: np.ndarray, cfg: TrackConfig, *, roi=None, stride: int =
     return Blobs(centres=centres.astype(np.float64), areas=areas[keep])
 
 
+def detect_blobs_whole(frame: np.ndarray, cfg: TrackConfig) -> Blobs:
+    """:func:`detect_blobs` over the whole ``frame`` at full resolution, about 3 times faster
+    when the colour shows in a part of it (the mouth): the colour is tested at every other
+    pixel first, then at every pixel of the box round those that show it, grown by 2 px. A
+    blob reaching that box's edge has more outside it: then the whole frame is searched. The
+    same blobs, to the last bit, but for any without a pixel at an even x and y: lines 1 px
+    thin, which no sticker is."""
+    h, w = frame.shape[:2]
+    coarse = colour_mask(frame, cfg, stride=2)
+    ys, xs = np.flatnonzero(coarse.any(axis=1)), np.flatnonzero(coarse.any(axis=0))
+    if len(xs) == 0:
+        return Blobs(np.zeros((0, 2)), np.zeros(0))
+    x0, y0 = max(2 * int(xs[0]) - 2, 0), max(2 * int(ys[0]) - 2, 0)
+    x1, y1 = min(2 * int(xs[-1]) + 3, w), min(2 * int(ys[-1]) + 3, h)
+    mask = colour_mask(frame, cfg, roi=(x0, y0, x1, y1))
+    if ((x0 > 0 and mask[:, 0].any()) or (x1 < w and mask[:, -1].any())
+            or (y0 > 0 and mask[0].any()) or (y1 < h and mask[-1].any())):
+        return detect_blobs(frame, cfg)
+    areas, centroids = blob_stats(mask, x0, y0)
+    keep = (areas >= cfg.min_area) & (areas <= cfg.max_area)
+    return Blobs(centres=centroids[keep], areas=areas[keep])
+
+
 @numba.njit(cache=True, nogil=True)
 def _root(parent, i):
     while parent[i] != i:
@@ -148,10 +171,11 @@ def _root(parent, i):
 
 
 @numba.njit(cache=True, nogil=True)
-def blob_stats(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def blob_stats(mask: np.ndarray, x0: int = 0, y0: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """The 8-connected components of ``mask`` != 0 (H, W): areas (N,) px and centroids
-    (N, 2) x, y px, in the raster order of their first pixels (cv2's statistics, without
-    its label image: runs of set pixels joined with those touching them in the row above).
+    (N, 2) x, y px (of an image whose pixel (x0, y0) is the mask's first), in the raster
+    order of their first pixels (cv2's statistics, without its label image: runs of set
+    pixels joined with those touching them in the row above).
     """
     h, w = mask.shape
     n = 0  # runs of set pixels in the rows
@@ -172,12 +196,12 @@ def blob_stats(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
             if mask[y, x] == 0:
                 x += 1
                 continue
-            row[k], start[k] = y, x
+            row[k], start[k] = y0 + y, x0 + x
             while x < w and mask[y, x] != 0:
                 x += 1
-            stop[k] = x
+            stop[k] = x0 + x
             for j in range(above, first):  # runs above within one pixel: 8-connected
-                if row[j] == y - 1 and start[j] <= x and stop[j] >= start[k]:
+                if row[j] == y0 + y - 1 and start[j] <= x0 + x and stop[j] >= start[k]:
                     a, b = _root(parent, j), _root(parent, k)
                     parent[max(a, b)] = min(a, b)
             k += 1
@@ -559,12 +583,7 @@ def _fit_union(px, py, observed, theta, iterations):
     jacobian = np.zeros((10, len(px)))
     for _ in range(iterations):
         before = error
-        for p in range(10):
-            moved = theta.copy()
-            moved[p] += steps[p]
-            first = 5 * (p // 5)
-            other = own[1] if first == 0 else own[0]
-            jacobian[p] = (np.maximum(_coverage(px, py, moved, first), other) - model) / steps[p]
+        _jacobian(px, py, theta, steps, own[0], own[1], model, jacobian)
         normal = jacobian @ jacobian.T
         gradient = jacobian @ (observed - model)
         for _ in range(5):
@@ -584,6 +603,34 @@ def _fit_union(px, py, observed, theta, iterations):
         if error > (1.0 - 1e-4) * before:
             break  # converged, or no step down
     return theta, error
+
+
+@numba.njit(cache=True, nogil=True)
+def _jacobian(px, py, theta, steps, own0, own1, model, jacobian):
+    """Fill ``jacobian`` (10, N) with the forward differences of the model of
+    :func:`_fit_union` (the ``model`` (N,), the larger of the ellipses' coverages ``own0``,
+    ``own1`` (N,)) over the parameters ``theta`` (10,) moved by ``steps`` (10,). A pixel
+    more than 1 px outside an ellipse's soft edge (its coverage 0 or 1 and staying so over
+    steps that move the edge by hundredths of a px) has zero differences for that ellipse's
+    parameters: only about one pixel in six is computed, to the same values."""
+    moved = np.zeros(5)
+    for n in range(len(px)):
+        for first in (0, 5):
+            other = own1[n] if first == 0 else own0[n]
+            d = _outside(px[n], py[n], theta[first], theta[first + 1], theta[first + 2],
+                         theta[first + 3], 0.0, theta[first + 4])
+            if d > 1.5 or d < -1.5:
+                for p in range(first, first + 5):
+                    jacobian[p, n] = 0.0
+                continue
+            for p in range(first, first + 5):
+                for q in range(5):
+                    moved[q] = theta[first + q]
+                moved[p - first] = theta[p] + steps[p]
+                out = _outside(px[n], py[n], moved[0], moved[1], moved[2], moved[3], 0.0,
+                               moved[4])
+                cover = min(max(0.5 - out, 0.0), 1.0)
+                jacobian[p, n] = (max(cover, other) - model[n]) / steps[p]
 
 
 def _ellipse_parameters(centre: np.ndarray, shape: np.ndarray) -> np.ndarray:

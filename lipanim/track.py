@@ -88,6 +88,7 @@ from lipanim.stickers import (
     circle_shapes,
     colour_weights,
     detect_blobs,
+    detect_blobs_whole,
     ellipse_frames,
     fit_overlapping_pair,
     refine_centres,
@@ -1007,7 +1008,7 @@ def _first_good(frames, cfg: TrackConfig):
             raise TrackingError(f"frames must be (H, W, 3) uint8 RGB, got {frame.shape} "
                                 f"{frame.dtype}")
         buffered.append(frame)
-        blobs = _without_strays(detect_blobs(frame, cfg))
+        blobs = _without_strays(detect_blobs_whole(frame, cfg))
         clean = clean_blobs(blobs)
         if clean is not None and _labels_plausibly(clean):
             if scanned and _still(clean, scanned[-1]):

@@ -1,5 +1,6 @@
-"""Sticker images: colour weights and mask, blob statistics, sub-pixel centres of image
-ellipses (touching, overlapping, lit unequally), the overlapping pair's shape fit."""
+"""Sticker images: colour weights and mask, blob statistics, the whole-frame search,
+sub-pixel centres of image ellipses (touching, overlapping, lit unequally), the overlapping
+pair's shape fit and its Jacobian."""
 
 import cv2
 import numpy as np
@@ -140,6 +141,57 @@ def test_blob_statistics_are_opencvs_connected_components():
         np.testing.assert_allclose(centres[ours], centroids[1:][theirs], atol=1e-9)
     areas, centres = st.blob_stats(np.zeros((5, 7), dtype=np.uint8))
     assert areas.shape == (0,) and centres.shape == (0, 2)
+
+
+def test_whole_frame_detection_is_the_full_resolution_one():
+    """The coarse-then-fine search of the whole frame finds the same blobs, to the bit, as
+    the full-resolution search: on stickers, on none, on stickers at the frame's edges, and
+    on a blob whose 1 px tail reaches past the box the coarse pass found (searched again
+    over the whole frame). Centroids offset by a box's corner are the box's own moved."""
+    cfg = TrackConfig()
+    skin = np.full((120, 160, 3), (222, 171, 143), dtype=np.uint8)
+    ys, xs = np.mgrid[:120, :160]
+    assert len(st.detect_blobs_whole(skin, cfg).areas) == 0
+    edges, frame = skin.copy(), skin.copy()
+    for image, discs in ((edges, ((0.4, 3.0, 3), (158.7, 118.2, 4))),
+                         (frame, ((40.3, 50.6, 5), (71.8, 48.2, 4)))):
+        for x, y, r in discs:
+            image[(xs - x) ** 2 + (ys - y) ** 2 <= r * r] = (16, 224, 48)
+    tailed = frame.copy()
+    tailed[49, 72:150] = (16, 224, 48)  # an odd row, past the box about the discs
+    for image, count in ((edges, 2), (frame, 2), (tailed, 2)):
+        whole, full = st.detect_blobs_whole(image, cfg), st.detect_blobs(image, cfg)
+        assert np.array_equal(whole.centres, full.centres) and len(full.areas) == count
+        assert np.array_equal(whole.areas, full.areas)
+    assert st.detect_blobs(tailed, cfg).areas.max() > st.detect_blobs(frame, cfg).areas.max()
+    mask = st.colour_mask(frame, cfg)
+    areas, centres = st.blob_stats(mask[30:80, 20:100], 20, 30)
+    own_areas, own_centres = st.blob_stats(mask[30:80, 20:100])
+    assert np.array_equal(areas, own_areas)
+    np.testing.assert_allclose(centres, own_centres + (20, 30), atol=1e-12)
+
+
+def test_the_pair_fits_jacobian_is_the_dense_forward_differences():
+    """The Jacobian computed only near the ellipses' edges equals forward differences of the
+    union's coverage over every pixel and parameter, exactly (zeros included)."""
+    centres = np.array([[30.4, 30.7], [41.2, 33.1]])
+    shapes = np.array([_ellipse_shape(13, 5, 0.6), _ellipse_shape(5, 9, 0.1)])
+    theta = np.concatenate([st._ellipse_parameters(c, s) for c, s in zip(centres, shapes,
+                                                                          strict=True)])
+    py, px = (a.ravel().astype(float) for a in np.mgrid[10:55, 10:65])
+    own = st._coverage(px, py, theta, 0), st._coverage(px, py, theta, 5)
+    model = np.maximum(*own)
+    steps = np.array([0.05 if p % 5 < 2 else abs(theta[p]) * 1e-3 + 1e-6 for p in range(10)])
+    dense = np.zeros((10, len(px)))
+    for p in range(10):
+        moved = theta.copy()
+        moved[p] += steps[p]
+        other = own[1] if p < 5 else own[0]
+        dense[p] = (np.maximum(st._coverage(px, py, moved, 5 * (p // 5)), other) - model) \
+            / steps[p]
+    sparse = np.full((10, len(px)), np.nan)
+    st._jacobian(px, py, theta, steps, own[0], own[1], model, sparse)
+    assert np.array_equal(sparse, dense) and 0 < (dense != 0).any(axis=0).mean() < 0.1
 
 
 def test_compiled_kernels_stay_inside_the_image():
