@@ -68,11 +68,13 @@ predicts lost markers).
 
 import itertools
 import logging
+import math
 import threading
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator
 
 import cv2
+import numba
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 from scipy.signal import savgol_filter
@@ -671,12 +673,10 @@ class _Tracker:
             if len(rows) < 4:
                 return current
             w = 1.0 / (1.0 + (residual / scale) ** 2) * np.where(seen[rows], 1.0, 0.3)
-            src = np.hstack([pred[rows], np.ones((len(rows), 1))]) * np.sqrt(w)[:, None]
-            x, _, rank, _ = np.linalg.lstsq(src, blobs.centres[cols] * np.sqrt(w)[:, None],
-                                            rcond=None)
-            if rank < 3:
+            linear, shift, determined = _weighted_affine(pred[rows], blobs.centres[cols], w)
+            if not determined:
                 return current
-            current = np.hstack([pred, np.ones((N_MARKERS, 1))]) @ x
+            current = pred @ linear + shift
         return self._shape_to_blobs(current, blobs)
 
     def _shape_to_blobs(self, current: np.ndarray, blobs: Blobs) -> np.ndarray:
@@ -792,11 +792,50 @@ def _cut_short(measured: np.ndarray, usual: np.ndarray, shared: np.ndarray,
 def _matches(points: np.ndarray, centres: np.ndarray, radius: float):
     """Optimal assignment of ``points`` (P, 2) to blob ``centres`` (N, 2) px by squared
     distance, pairs farther than ``radius`` px left out: (rows, cols, distances px)."""
-    d = np.hypot(points[:, None, 0] - centres[None, :, 0], points[:, None, 1] - centres[None, :, 1])
-    cost = np.where(d <= radius, d * d, _FAR)
+    d, cost = _gated_distances(points, centres, radius)
     rows, cols = linear_sum_assignment(cost)
     good = cost[rows, cols] < _FAR
     return rows[good], cols[good], d[rows[good], cols[good]]
+
+
+@numba.njit(cache=True, nogil=True)
+def _gated_distances(points: np.ndarray, centres: np.ndarray, radius: float):
+    """(P, N) px: the distances from ``points`` (P, 2) to ``centres`` (N, 2), and the cost of
+    matching them: the squared distance, :data:`_FAR` beyond ``radius`` px."""
+    d, cost = np.zeros((len(points), len(centres))), np.zeros((len(points), len(centres)))
+    for i in range(len(points)):
+        for j in range(len(centres)):
+            d[i, j] = math.hypot(points[i, 0] - centres[j, 0], points[i, 1] - centres[j, 1])
+            cost[i, j] = d[i, j] * d[i, j] if d[i, j] <= radius else _FAR
+    return d, cost
+
+
+@numba.njit(cache=True, nogil=True)
+def _weighted_affine(src: np.ndarray, dst: np.ndarray, w: np.ndarray):
+    """The affine map p ↦ p @ linear + shift ((2, 2), (2,)) closest to taking ``src`` onto
+    ``dst`` (N, 2) px in weighted (``w`` (N,)) least squares, about the weighted centroids
+    (well conditioned), and whether it is determined (the points not all on one line)."""
+    total = w.sum()
+    ms, md = np.zeros(2), np.zeros(2)
+    for n in range(len(src)):
+        for i in range(2):
+            ms[i] += w[n] * src[n, i] / total
+            md[i] += w[n] * dst[n, i] / total
+    spread, cross = np.zeros((2, 2)), np.zeros((2, 2))
+    for n in range(len(src)):
+        for i in range(2):
+            for j in range(2):
+                spread[i, j] += w[n] * (src[n, i] - ms[i]) * (src[n, j] - ms[j])
+                cross[i, j] += w[n] * (src[n, i] - ms[i]) * (dst[n, j] - md[j])
+    det = spread[0, 0] * spread[1, 1] - spread[0, 1] * spread[1, 0]
+    linear = np.zeros((2, 2))
+    if not det > 1e-12 * (spread[0, 0] + spread[1, 1]) ** 2:
+        return linear, md, False
+    for j in range(2):
+        linear[0, j] = (spread[1, 1] * cross[0, j] - spread[0, 1] * cross[1, j]) / det
+        linear[1, j] = (spread[0, 0] * cross[1, j] - spread[1, 0] * cross[0, j]) / det
+    shift = md - ms @ linear
+    return linear, shift, True
 
 
 def _median(values: np.ndarray, axis: int = 0):
@@ -1172,6 +1211,9 @@ def prepare_kernels() -> None:
     notice.start()
     try:
         warm_up()
+        square = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0], [1.0, 1.0]])
+        _gated_distances(square, square, 1.0)
+        _weighted_affine(square, square, np.ones(4))
     finally:
         notice.cancel()
 

@@ -302,6 +302,32 @@ def test_a_row_on_the_next_rows_stickers_is_not_trusted():
     assert not tr._Tracker._shifted_a_row(tracker, est, left, two).any()
 
 
+def test_the_alignments_affine_fit_and_gated_matching():
+    """The weighted affine fit about the centroids equals numpy's least squares on the
+    weighted rows and recovers an exact map; points on one line leave it undetermined. The
+    matching pairs each point with its own blob and leaves out those beyond the gate."""
+    rng = np.random.default_rng(3)
+    src = rng.uniform(100.0, 500.0, (14, 2))
+    linear, shift = np.array([[1.05, 0.1], [-0.08, 0.93]]), np.array([7.0, -4.0])
+    weights = rng.uniform(0.1, 1.0, 14)
+    for noise in (0.0, 2.0):
+        dst = src @ linear + shift + rng.normal(0.0, noise, src.shape)
+        fitted, moved, determined = tr._weighted_affine(src, dst, weights)
+        rows = np.hstack([src, np.ones((14, 1))]) * np.sqrt(weights)[:, None]
+        expected = np.linalg.lstsq(rows, dst * np.sqrt(weights)[:, None], rcond=None)[0]
+        assert determined
+        np.testing.assert_allclose(np.vstack([fitted, moved]), expected, atol=1e-9)
+        if noise == 0.0:
+            np.testing.assert_allclose(fitted, linear, atol=1e-12)
+    line = np.c_[np.linspace(0.0, 90.0, 6), 2.0 * np.linspace(0.0, 90.0, 6) + 1.0]
+    assert not tr._weighted_affine(line, line, np.ones(6))[2]
+    blobs = src[::-1] + rng.normal(0.0, 0.5, src.shape)
+    blobs[0] += 100.0  # the last point's blob, far off
+    rows, cols, distances = tr._matches(src, blobs, radius=5.0)
+    assert list(rows) == list(range(13)) and list(cols) == list(range(13, 0, -1))
+    np.testing.assert_allclose(distances, np.linalg.norm(src[:13] - blobs[13:0:-1], axis=1))
+
+
 def test_the_shape_model_follows_a_jaw_that_one_affine_map_cannot():
     """The mouth's shape model, learned from full views in which the jaw opens (lower outer
     lip down by s, lower inner lip by 1.6 s: no affine map of the mouth does that), is fitted
