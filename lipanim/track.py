@@ -413,9 +413,9 @@ class _Tracker:
         left corner sticker: 0.70 → 0.54 px RMSE on the clean session, 0.52 → 0.30 px with
         lossless H.264)."""
         for a, b in _LAYER_PAIRS:
-            pair = [a, b]
-            if not (ok[pair].all() and (shared[pair] > 0).all()):
+            if not (ok[a] and ok[b] and shared[a] > 0 and shared[b] > 0):
                 continue
+            pair = [a, b]
             centres, shapes, residual = fit_overlapping_pair(
                 frame, points[pair], self.shapes[pair], weights=self.weights)
             areas = np.pi * 4.0 * np.sqrt(np.abs(np.linalg.det(shapes)))
