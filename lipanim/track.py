@@ -55,7 +55,8 @@ Per frame:
    :func:`_cut_short`) is followed on but reported lost: the centre of what shows is off.
    A lost marker whose partner (corner pair, column pair) is found next to an unclaimed
    blob takes that blob, the two ordered as the contour orders them; one merged into its
-   partner's blob is fitted out of it (:func:`fit_overlapping_pair`).
+   partner's blob is fitted out of it (:func:`fit_overlapping_pair`), and so are both of a
+   pair lost while their stickers show as one blob where they are predicted.
 6. **Shapes**: a sticker seen whole and apart updates its ellipse; in every frame where the
    two of a pair overlap, both are fitted to their union.
 
@@ -386,6 +387,8 @@ class _Tracker:
         if clean is None and not ok.all():
             est, area, peak, ok = self._complete_pairs(frame, blobs, pred, est, area, peak,
                                                        ok)
+            est, area, peak, ok = self._split_lost_pairs(frame, blobs, pred, est, area, peak,
+                                                         ok)
         new = np.where(ok[:, None], est, np.nan)
         ratio = np.clip(area / self.ref_area, 0.0, 1.0)
         conf = np.where(ok, ratio * (1.0 - 0.5 * np.clip(moved / gates, 0, 1) ** 2), 0.0)
@@ -638,20 +641,84 @@ class _Tracker:
             if lost == first:
                 two = two[::-1]
             two = two[np.argsort((two @ self.level)[:, axis])]
-            fitted, shapes, residual = fit_overlapping_pair(frame, two, self.shapes[pair],
-                                                            weights=self.weights)
-            sizes = np.pi * 4.0 * np.sqrt(np.abs(np.linalg.det(shapes)))
-            levelled = fitted @ self.level
-            if (residual < 0.3 and levelled[0, axis] < levelled[1, axis]
-                    and np.linalg.norm(fitted[1] - fitted[0]) > 0.3 * np.linalg.norm(offset)
-                    and np.all((sizes > 0.6 * self.ref_area[pair])
-                               & (sizes < 1.6 * self.ref_area[pair]))):
-                self.shapes[pair] = shapes
-                c, a, pk, _, _ = refine_centres(frame, fitted, shapes, weights=self.weights,
-                                                iterations=3, reach=1.0)
-                est[pair], area[pair], peak[pair], ok[pair] = c, a, pk, True
-            else:
+            fit = self._fitted_pair(frame, two, pair, axis, offset)
+            if fit is None:
                 ok[have] = False
+            else:
+                est[pair], area[pair], peak[pair], ok[pair] = *fit, True
+        ok = _plausible(est @ self.level, ok, pred @ self.level, self.radius)
+        return est, area, peak, ok
+
+    def _fitted_pair(self, frame, two: np.ndarray, pair: list, axis: int, offset: np.ndarray):
+        """Centres (2, 2) px, areas and peaks (2,) of the touching ``pair`` fitted to the
+        outline of their merged blob (:func:`fit_overlapping_pair`) from ``two`` (2, 2) px
+        (ordered along ``axis`` as the pair is), then refined; the fitted shapes kept. None
+        where the fit is not close, out of order, nearer together than 0.3 of their
+        ``offset`` (2,) px when last seen, or of other sizes than theirs."""
+        fitted, shapes, residual = fit_overlapping_pair(frame, two, self.shapes[pair],
+                                                        weights=self.weights)
+        sizes = np.pi * 4.0 * np.sqrt(np.abs(np.linalg.det(shapes)))
+        levelled = fitted @ self.level
+        if not (residual < 0.3 and levelled[0, axis] < levelled[1, axis]
+                and np.linalg.norm(fitted[1] - fitted[0]) > 0.3 * np.linalg.norm(offset)
+                and np.all((sizes > 0.6 * self.ref_area[pair])
+                           & (sizes < 1.6 * self.ref_area[pair]))):
+            return None
+        self.shapes[pair] = shapes
+        c, a, pk, _, _ = refine_centres(frame, fitted, shapes, weights=self.weights,
+                                        iterations=3, reach=1.0)
+        return c, a, pk
+
+    def _split_lost_pairs(self, frame, blobs: Blobs, pred, est, area, peak, ok):
+        """Both markers of a touching pair (:data:`_PAIRS`) lost while their stickers show
+        as one blob: a blob of at least :data:`MERGED_AREA` times their usual area that no
+        found marker holds, the only one within the reacquisition gate of the pair's
+        predicted middle, the two touching when last seen (within 2.5 radii). Both are
+        fitted to its outline from their offset then (:meth:`_fitted_pair`). Not where
+        another free sticker lies within 2.5 radii and the gate of either prediction: the
+        two may be apart, the blob one sticker smeared by motion (a short session in fast
+        speech: an upper inner marker 34 px off, on its lower partner's smeared sticker).
+
+        Nothing else brings such a pair back: each marker waits for the other, until the
+        mouth shows all 16 apart. On 56 sessions 490 of 538 sampled frames where both
+        markers of the left corner were visible yet lost showed them as one blob; with this,
+        detection 0.8336 → 0.8447 and identity swaps 14 → 13; `make perturb` hard swaps
+        17 → 14; hard re-encoded as Motion JPEG (OpenCV's writer) lost its left corner
+        pair for 70 frames: detection 0.778 → 0.833, 1 swap → 0."""
+        pairs = [(a, b, axis) for a, b, axis in _PAIRS if not ok[a] and not ok[b]]
+        if not pairs or len(blobs.centres) == 0:
+            return est, area, peak, ok
+        radius = self.radius
+        found = np.where(ok[:, None], est, np.nan)
+        gap = np.nan_to_num(np.linalg.norm(blobs.centres[:, None] - found[None], axis=-1),
+                            nan=np.inf)
+        free = ~(gap < 1.5 * radius).any(axis=1)
+        est, area, peak, ok = est.copy(), area.copy(), peak.copy(), ok.copy()
+        for first, second, axis in pairs:
+            pair = [first, second]
+            if ok[pair].any():
+                continue
+            middle = 0.5 * (pred[first] + pred[second])
+            near = free & (np.linalg.norm(blobs.centres - middle, axis=1) < self.reacquire) \
+                & (blobs.areas >= MERGED_AREA * self.ref_area[pair].mean())
+            if near.sum() != 1:
+                continue
+            k = int(np.flatnonzero(near)[0])
+            others = free & (blobs.areas >= 0.5 * self.ref_area[pair].min())
+            others[k] = False
+            reach = np.linalg.norm(blobs.centres[others][:, None] - pred[pair][None], axis=-1)
+            if (reach < 2.5 * radius + self.gate).any():
+                continue  # another sticker there: the two may be apart, this one smeared
+            offset = self.anchor[first][second] - self.anchor[first][first]
+            if not np.isfinite(offset).all():
+                offset = pred[second] - pred[first]
+            if np.linalg.norm(offset) > 2.5 * radius:
+                continue
+            two = np.stack([blobs.centres[k] - 0.5 * offset, blobs.centres[k] + 0.5 * offset])
+            fit = self._fitted_pair(frame, two, pair, axis, offset)
+            if fit is not None:
+                est[pair], area[pair], peak[pair], ok[pair] = *fit, True
+                free[k] = False
         ok = _plausible(est @ self.level, ok, pred @ self.level, self.radius)
         return est, area, peak, ok
 

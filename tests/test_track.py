@@ -242,6 +242,36 @@ def test_a_blurred_sticker_is_not_split_for_a_partner_predicted_across_the_open_
     assert not found[9] and found[15]
 
 
+def test_a_lost_corner_pair_merged_into_one_blob_is_fitted_out_of_it():
+    """Both stickers of a corner lost, overlapping into one blob no found marker holds: both
+    are fitted to its outline, each to a tenth of a pixel, outer left of inner. Another free
+    sticker near where they are predicted (they may be apart, the blob one smeared sticker):
+    left lost."""
+    start = mouth_motion(1, seed=3)[0]
+    cfg = TrackConfig()
+    labelled = render(start[None], radius=6.0)[0]
+    tracker = tr._Tracker(labelled.shape, *tr._labelled(labelled, st.detect_blobs(labelled, cfg),
+                                                         cfg), cfg)
+    truth = start.copy()
+    truth[8] = truth[0] + [9.0, 1.0]  # the corners pressed together: one blob
+    tracker.anchor[0] = tracker.anchor[8] = truth + [[0.5, -0.5]]  # so when last seen
+    ok = np.ones(16, dtype=bool)
+    ok[[0, 8]] = False
+    pred = truth + np.array([3.0, -2.0])
+    for stray, found in ((None, True), (truth[0] + [0.0, 22.0], False)):
+        points, seen = truth[None], np.ones((1, 16), dtype=bool)
+        if stray is not None:  # a 17th sticker below the corner
+            points, seen = np.vstack([truth, stray])[None], np.ones((1, 17), dtype=bool)
+        frame = render(points, seen, radius=6.0)[0]
+        blobs = st.detect_blobs(frame, cfg)
+        est, area, peak, _, _ = st.refine_centres(frame, pred, tracker.shapes,
+                                                  weights=tracker.weights)
+        est, _, _, now = tracker._split_lost_pairs(frame, blobs, pred, est, area, peak, ok)
+        assert now[[0, 8]].all() == found and now[[0, 8]].any() == found
+        if found:
+            assert np.abs(est[[0, 8]] - truth[[0, 8]]).max() < 0.1 and est[0, 0] < est[8, 0]
+
+
 def test_a_row_on_the_next_rows_stickers_is_not_trusted():
     """A lower lip snapping up by more than half its thickness against its prediction: its
     inner markers land on its outer stickers, its outer ones are lost. Their own stickers
