@@ -112,6 +112,7 @@ RELABEL_BELOW = 10  # fewer found: labelled afresh from blobs with merged pairs 
 DOUBLE_AREA = 0.7  # a blob under this × the median area is one sticker, not two merged
 ROW_HOLD = (2.0, 0.15)  # an outer upper marker's offset from a tracked neighbour kept: radii, share
 LEVEL_DEG = 1.0  # corners level within this (degrees): the image's axes are the mouth's
+PRESSED_SKIP = 30  # frames a lost pair fitted too close to tell apart is left unfitted
 BACKWARD_AFTER = 60  # frames tracked forward before the ones before the first good frame
 DEFAULTS = TrackConfig()
 log = logging.getLogger("lipanim")
@@ -247,6 +248,7 @@ class _Tracker:
         self.history = deque([centres.ravel()], maxlen=300)
         self._model, self._model_age = None, 0
         self._split_skip = False  # the last try at labelling with merged pairs split failed
+        self._pressed = {}  # pairs fitted too close to tell apart: frames left to skip them
 
     def predict(self) -> np.ndarray:
         """(16, 2) px: where each marker should be in the next frame.
@@ -406,6 +408,8 @@ class _Tracker:
         whole = ok & (shared <= 0) & (area >= 0.9 * self.ref_area)
         self.shapes[whole] = 0.5 * self.shapes[whole] + 0.5 * shape[whole]
         self._refit_overlapping(frame, new, ok, shared)
+        self._pressed = {pair: left - 1 for pair, left in self._pressed.items()
+                         if left > 1 and not ok[list(pair)].any()}
         return np.where(cut[:, None], np.nan, new), np.where(cut, 0.0, conf)
 
     def _refit_overlapping(self, frame, points, ok, shared) -> None:
@@ -678,25 +682,31 @@ class _Tracker:
         another free sticker lies within 2.5 radii and the gate of either prediction: the
         two may be apart, the blob one sticker smeared by motion (a short session in fast
         speech: an upper inner marker 34 px off, on its lower partner's smeared sticker).
+        A pair fitted closer than :func:`_plausible` can tell apart (lips pressed together)
+        is not fitted again while both stay lost, for up to :data:`PRESSED_SKIP` frames: 9
+        in 10 of the fits on the samples were such, and cost hard 15 % of its speed.
 
         Nothing else brings such a pair back: each marker waits for the other, until the
         mouth shows all 16 apart. On 56 sessions 490 of 538 sampled frames where both
-        markers of the left corner were visible yet lost showed them as one blob; with this,
-        detection 0.8336 → 0.8447 and identity swaps 14 → 13; `make perturb` hard swaps
-        17 → 14; hard re-encoded as Motion JPEG (OpenCV's writer) lost its left corner
-        pair for 70 frames: detection 0.778 → 0.833, 1 swap → 0."""
+        markers of the left corner were visible yet lost showed them as one blob. With
+        this: on the 56, detection 0.8336 → 0.8395, identity swaps 14 → 12; `make perturb`
+        hard swaps 17 → 12; 11 held-out sessions the same 7 swaps, detection 0.727 →
+        0.735; hard re-encoded as Motion JPEG (OpenCV's writer), which lost its left
+        corner pair for 70 frames, detection 0.778 → 0.816 and 1 swap → 0."""
         pairs = [(a, b, axis) for a, b, axis in _PAIRS if not ok[a] and not ok[b]]
-        if not pairs or len(blobs.centres) == 0:
+        big = blobs.areas >= MERGED_AREA * self.ref_area.min()
+        if not pairs or not big.any():
             return est, area, peak, ok
         radius = self.radius
-        found = np.where(ok[:, None], est, np.nan)
-        gap = np.nan_to_num(np.linalg.norm(blobs.centres[:, None] - found[None], axis=-1),
-                            nan=np.inf)
+        gap = _gated_distances(blobs.centres, est[ok], np.inf)[0]
         free = ~(gap < 1.5 * radius).any(axis=1)
+        if not (free & big).any():
+            return est, area, peak, ok
         est, area, peak, ok = est.copy(), area.copy(), peak.copy(), ok.copy()
+        fitted = []
         for first, second, axis in pairs:
             pair = [first, second]
-            if ok[pair].any():
+            if ok[pair].any() or self._pressed.get((first, second), 0) > 0:
                 continue
             middle = 0.5 * (pred[first] + pred[second])
             near = free & (np.linalg.norm(blobs.centres - middle, axis=1) < self.reacquire) \
@@ -719,7 +729,11 @@ class _Tracker:
             if fit is not None:
                 est[pair], area[pair], peak[pair], ok[pair] = *fit, True
                 free[k] = False
+                fitted.append((first, second))
         ok = _plausible(est @ self.level, ok, pred @ self.level, self.radius)
+        for pair in fitted:  # too close to tell apart: not fitted again for PRESSED_SKIP frames
+            if not ok[list(pair)].all():
+                self._pressed[pair] = PRESSED_SKIP + 1
         return est, area, peak, ok
 
     def _align(self, pred: np.ndarray, seen: np.ndarray, blobs: Blobs) -> np.ndarray:
@@ -784,7 +798,7 @@ _LEFT = [(0, 8), (12, 4)] + [(a + k, b + k) for k in (0, 8) for a, b in (
     (0, 1), (1, 2), (2, 3), (3, 4), (0, 7), (7, 6), (6, 5), (5, 4))]
 
 
-_ABOVE_PAIRS, _LEFT_PAIRS = np.array(_ABOVE).T, np.array(_LEFT).T  # (2, P): first, second
+_ORDERS = np.array([(a, b, 1) for a, b in _ABOVE] + [(c, d, 0) for c, d in _LEFT])
 
 
 def _plausible(points: np.ndarray, found: np.ndarray, guess: np.ndarray,
@@ -799,16 +813,30 @@ def _plausible(points: np.ndarray, found: np.ndarray, guess: np.ndarray,
     stands at its ``guess``, the prediction) and markers closer than 1.3 ``radius`` to
     another found one (one sticker mostly over the other, or one blob taken twice: which is
     which cannot be told)."""
+    return _plausible_kernel(np.ascontiguousarray(points, dtype=np.float64),
+                             np.asarray(found, dtype=np.bool_),
+                             np.ascontiguousarray(guess, dtype=np.float64), float(radius),
+                             _ORDERS)
+
+
+@numba.njit(cache=True, nogil=True)
+def _plausible_kernel(points, found, guess, radius, orders):
+    """:func:`_plausible`, compiled; ``orders`` (P, 3) int: first, second and the axis along
+    which the first lies before the second."""
     ok = found.copy()
-    where = np.where(found[:, None], points, guess)
-    for pairs, axis in ((_ABOVE_PAIRS, 1), (_LEFT_PAIRS, 0)):
-        first, second = pairs
-        wrong = (found[first] | found[second]) & (where[first, axis] >= where[second, axis])
-        ok[first[wrong]] = ok[second[wrong]] = False
-    shown = np.where(found[:, None], points, np.nan)
-    d = np.hypot(shown[:, None, 0] - shown[None, :, 0], shown[:, None, 1] - shown[None, :, 1])
-    np.fill_diagonal(d, np.inf)
-    ok &= ~(d < 1.3 * radius).any(axis=1)
+    for q in range(orders.shape[0]):
+        a, b, axis = orders[q, 0], orders[q, 1], orders[q, 2]
+        if not (found[a] or found[b]):
+            continue
+        first = points[a, axis] if found[a] else guess[a, axis]
+        second = points[b, axis] if found[b] else guess[b, axis]
+        if first >= second:
+            ok[a] = ok[b] = False
+    for i in range(len(found)):
+        for j in range(len(found)):
+            if (found[i] and found[j] and j != i and math.hypot(
+                    points[i, 0] - points[j, 0], points[i, 1] - points[j, 1]) < 1.3 * radius):
+                ok[i] = False
     return ok
 
 
@@ -1281,6 +1309,8 @@ def prepare_kernels() -> None:
         square = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0], [1.0, 1.0]])
         _gated_distances(square, square, 1.0)
         _weighted_affine(square, square, np.ones(4))
+        _plausible(np.zeros((N_MARKERS, 2)), np.ones(N_MARKERS, dtype=bool),
+                   np.zeros((N_MARKERS, 2)), 1.0)
     finally:
         notice.cancel()
 

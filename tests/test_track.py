@@ -242,11 +242,11 @@ def test_a_blurred_sticker_is_not_split_for_a_partner_predicted_across_the_open_
     assert not found[9] and found[15]
 
 
-def test_a_lost_corner_pair_merged_into_one_blob_is_fitted_out_of_it():
+def test_a_lost_corner_pair_merged_into_one_blob_is_fitted_out_of_it(monkeypatch):
     """Both stickers of a corner lost, overlapping into one blob no found marker holds: both
     are fitted to its outline, each to a tenth of a pixel, outer left of inner. Another free
     sticker near where they are predicted (they may be apart, the blob one smeared sticker):
-    left lost."""
+    left lost. Pressed closer than the tracker tells apart: fitted once, then not again."""
     start = mouth_motion(1, seed=3)[0]
     cfg = TrackConfig()
     labelled = render(start[None], radius=6.0)[0]
@@ -270,6 +270,17 @@ def test_a_lost_corner_pair_merged_into_one_blob_is_fitted_out_of_it():
         assert now[[0, 8]].all() == found and now[[0, 8]].any() == found
         if found:
             assert np.abs(est[[0, 8]] - truth[[0, 8]]).max() < 0.1 and est[0, 0] < est[8, 0]
+    pressed = truth.copy()
+    pressed[8] = pressed[0] + [5.0, 0.0]  # closer than the tracker tells apart
+    frame = render(pressed[None], radius=6.0)[0]
+    blobs = st.detect_blobs(frame, cfg)
+    fits = []
+    monkeypatch.setattr(tr, "fit_overlapping_pair",
+                        lambda *a, **k: fits.append(1) or st.fit_overlapping_pair(*a, **k))
+    for _ in range(2):  # fitted once, dropped, then left alone while both stay lost
+        _, _, _, now = tracker._split_lost_pairs(frame, blobs, pred, est, area, peak, ok)
+        assert not now[[0, 8]].any()
+    assert len(fits) == 1
 
 
 def test_a_row_on_the_next_rows_stickers_is_not_trusted():
