@@ -46,6 +46,7 @@ def warm_up() -> None:
     weights = colour_weights(cfg.marker_colour)
     shapes = circle_shapes(np.full(2, 6.0))
     detect_blobs(frame, cfg, roi=(0, 0, 48, 32), stride=2)
+    detect_blobs_whole(frame, cfg)
     refine_centres(frame, centres, shapes, weights=weights)
     fit_overlapping_pair(frame, centres, shapes, weights=weights, iterations=2)
 
