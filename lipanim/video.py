@@ -93,7 +93,9 @@ def mp4_writer(
 
 @dataclass(frozen=True)
 class VideoInfo:
-    """A video stream's ``fps``, ``width``, ``height`` (px) and ``frames`` (0 if unknown)."""
+    """A video stream's ``fps``, ``width``, ``height`` (px) and ``frames`` (from its
+    duration where the container does not count them, as Matroska and WebM do not; 0 if
+    unknown)."""
 
     fps: float
     width: int
@@ -124,8 +126,13 @@ def probe(path: str | os.PathLike) -> VideoInfo:
         rate = stream.average_rate or stream.guessed_rate or stream.base_rate
         if not rate:
             raise in_file(path, "video stream has no frame rate")
+        frames = int(stream.frames or 0)
+        if not frames and stream.duration and stream.time_base:
+            frames = round(float(stream.duration * stream.time_base) * float(rate))
+        elif not frames and container.duration:
+            frames = round(container.duration / av.time_base * float(rate))
         return VideoInfo(fps=float(rate), width=stream.codec_context.width,
-                         height=stream.codec_context.height, frames=int(stream.frames or 0))
+                         height=stream.codec_context.height, frames=frames)
 
 
 def read_frames(path: str | os.PathLike) -> Iterator[np.ndarray]:

@@ -209,6 +209,24 @@ def test_mp4_is_h264_yuv420p_faststart_with_every_frame(tmp_path):
     assert list(tmp_path.iterdir()) == [out]
 
 
+@pytest.mark.parametrize("name, codec", [("clip.mkv", "ffv1"), ("clip.webm", "libvpx-vp9")])
+def test_probe_counts_the_frames_of_containers_that_do_not(tmp_path, name, codec):
+    """Matroska and WebM hold no frame count: the probe takes it from the duration (the
+    progress bar of `track` and `stream send` needs it), and the frames read are those."""
+    out = tmp_path / name
+    with av.open(str(out), "w") as container:
+        stream = container.add_stream(codec, rate=24)
+        stream.width, stream.height, stream.pix_fmt = 64, 48, "yuv420p"
+        for i in range(40):
+            image = np.full((48, 64, 3), 6 * i, dtype=np.uint8)
+            container.mux(stream.encode(av.VideoFrame.from_ndarray(image, format="rgb24")))
+        container.mux(stream.encode())
+    with av.open(str(out)) as container:
+        assert not container.streams.video[0].frames  # the container does not count them
+    assert video.probe(out) == video.VideoInfo(fps=24.0, width=64, height=48, frames=40)
+    assert len(list(video.read_frames(out))) == 40
+
+
 def test_failed_mp4_write_leaves_the_old_file_and_no_temporary(tmp_path):
     out = tmp_path / "v.mp4"
     out.write_bytes(b"precious")
