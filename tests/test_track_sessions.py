@@ -90,3 +90,38 @@ def test_a_camera_rolled_about_its_axis_tracks_as_an_upright_one(degrees):
     assert result["identity_swaps"] == 0
     assert result["rmse_px_all"] < 0.2
     assert result["detection_rate"] > 0.9
+
+
+@pytest.mark.parametrize("kind", ["opencv-mp4v", "vp9"])
+def test_video_from_other_encoders_tracks_as_well(kind, tmp_path):
+    # the clean session's first 150 frames encoded again: by OpenCV's own VideoWriter (MPEG-4
+    # Part 2, what a generator written with OpenCV makes) and as VP9 in WebM (no frame count
+    # in the container): sub-pixel, no swap, as found as the H.264 original
+    folder = SESSIONS / "clean"
+    if not (folder / "video.mp4").exists():
+        pytest.skip(f"no sample session {folder}")
+    import av
+
+    truth = load_truth(folder / "truth.json")
+    frames = list(video.read_frames(folder / "video.mp4"))[:150]
+    if kind == "opencv-mp4v":
+        path = tmp_path / "clip.mp4"
+        writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), 30, (640, 480))
+        assert writer.isOpened()
+        for frame in frames:
+            writer.write(cv2.cvtColor(frame, cv2.COLOR_RGB2BGR))
+        writer.release()
+    else:
+        path = tmp_path / "clip.webm"
+        with av.open(str(path), "w") as container:
+            stream = container.add_stream("libvpx-vp9", rate=30)
+            stream.width, stream.height, stream.pix_fmt = 640, 480, "yuv420p"
+            stream.options = {"crf": "30", "b": "0", "deadline": "realtime", "cpu-used": "8"}
+            for frame in frames:
+                container.mux(stream.encode(av.VideoFrame.from_ndarray(frame, format="rgb24")))
+            container.mux(stream.encode())
+    assert video.probe(path).frames == 150
+    points, _ = tr.track(video.read_frames(path), config=TrackConfig())
+    result = evaluate(points, truth.points2d[:150], truth.visible[:150])
+    assert result["rmse_px_all"] < 0.3 and result["identity_swaps"] == 0
+    assert result["detection_rate"] > 0.9 and result["false_detections"] == 0
