@@ -541,7 +541,12 @@ class _Tracker:
         blob of the row beyond. Where that holds in two columns or all three, those markers
         are reported lost; or in one, when it is the only column that can tell and no column
         shows the two rows in place (an occluder over the others: at 25 fps in fast speech an
-        inner lower marker took its outer sticker three times; on 48 sessions swaps 13 → 9)."""
+        inner lower marker took its outer sticker three times; on 48 sessions swaps 13 → 9),
+        or when its motion since the last frame differs by over half the layers' offset from
+        that of every other column's marker of its row that shows (rows move together: an
+        occluder over the rest, the lower lip snapping up a lip's thickness, one inner marker
+        on its outer sticker while its neighbour followed the lip; on 12 held-out sessions
+        swaps 7 → 5, the 56 sessions and `make perturb` the same swaps)."""
         drop = np.zeros(N_MARKERS, dtype=bool)
         c, areas = blobs.centres, blobs.areas
         if len(c) == 0 or ok[_ROWS].all() or not ok[_ROWS].any():
@@ -554,11 +559,13 @@ class _Tracker:
             for step in (1, -1):
                 if not 0 <= row + step < 4:
                     continue
-                suspects, asked, against = [], 0, 0
+                suspects, asked, against, clear = [], 0, 0, []
                 for column in _COLUMNS:
                     mine, theirs = column[row], column[row + step]
                     beyond = column[row - step] if 0 <= row - step < 4 else -1
-                    against += bool(ok[mine] and ok[theirs])
+                    if ok[mine] and ok[theirs]:  # this column shows the two rows in place
+                        against += 1
+                        clear.append(mine)
                     if not ok[mine] or ok[theirs]:
                         continue
                     offset = self.anchor[theirs][theirs] - self.anchor[theirs][mine]
@@ -569,12 +576,23 @@ class _Tracker:
                     gap = np.hypot(c[:, 0] - back[0], c[:, 1] - back[1])
                     j = int(np.argmin(gap))
                     if gap[j] > max(1.5 * self.radius, 0.4 * np.hypot(*offset)):
+                        clear.append(mine)
                         continue
                     if owner[j] == -1 or (owner[j] == beyond and beyond >= 0 and areas[j]
                                           >= MERGED_AREA * self.ref_area[beyond]):
-                        suspects.append(mine)
+                        suspects.append((mine, np.hypot(*offset)))
+                    else:
+                        clear.append(mine)
                 if len(suspects) >= 2 or (len(suspects) == 1 and asked == 1 and not against):
-                    drop[suspects] = True
+                    drop[[m for m, _ in suspects]] = True
+                elif len(suspects) == 1 and clear:  # alone: if it left its row's motion
+                    mine, thickness = suspects[0]
+                    motion = est[mine] - self.pos[mine]
+                    others = est[clear] - self.pos[clear]
+                    if (np.isfinite(motion).all() and np.isfinite(others).all()
+                            and (np.linalg.norm(others - motion, axis=1)
+                                 > 0.5 * thickness).all()):
+                        drop[mine] = True
         return drop
 
     def _lower_lip_slid(self, est: np.ndarray, ok: np.ndarray, seen: np.ndarray) -> np.ndarray:

@@ -288,13 +288,15 @@ def test_a_row_on_the_next_rows_stickers_is_not_trusted():
     inner markers land on its outer stickers, its outer ones are lost. Their own stickers
     then show one layer up (unclaimed, or merged into the upper lip's blobs): in two columns
     or three (or in the one column that shows, while none shows the two rows in place), those
-    inner markers are reported lost. An outer row lost under a finger, the inner row in place,
-    is not."""
+    inner markers are reported lost; so is one alone whose motion since the last frame left
+    its row's in the columns that show. An outer row lost under a finger, the inner row in
+    place, is not."""
     from types import SimpleNamespace
 
     truth = mouth_motion(1, seed=3)[0]
     tracker = SimpleNamespace(radius=6.0, ref_area=np.full(16, np.pi * 36.0),
-                              anchor=np.broadcast_to(truth, (16, 16, 2)).copy())
+                              anchor=np.broadcast_to(truth, (16, 16, 2)).copy(),
+                              pos=truth.copy())
     inner, outer = [15, 14, 13], [7, 6, 5]
     est = truth.copy()
     est[inner] = truth[outer]  # on the outer stickers
@@ -337,10 +339,15 @@ def test_a_row_on_the_next_rows_stickers_is_not_trusted():
     left[[0, 1, 8, 9, 15]] = True
     one = st.Blobs(centres=truth[[0, 1, 8, 9, 15, 7]], areas=np.full(6, np.pi * 36.0))
     assert list(np.flatnonzero(tr._Tracker._shifted_a_row(tracker, est, left, one))) == [15]
-    left[[14, 6]] = True  # the middle column shows inner_6 over outer_6: no shift
+    left[[14, 6]] = True  # the middle column shows inner_6 over outer_6: no shift ...
     est[[14, 6]] = truth[[14, 6]]
     two = st.Blobs(centres=truth[[0, 1, 8, 9, 15, 7, 14, 6]], areas=np.full(8, np.pi * 36.0))
+    tracker.pos = est.copy()  # ... where inner_7 moved with its row since the last frame
     assert not tr._Tracker._shifted_a_row(tracker, est, left, two).any()
+    # but inner_7 jumped a lip's thickness onto outer_7's sticker while inner_6 beside it
+    # stayed: it left its row's motion (an occluder over the rest, the lower lip snapping up)
+    tracker.pos = truth.copy()
+    assert list(np.flatnonzero(tr._Tracker._shifted_a_row(tracker, est, left, two))) == [15]
 
 
 def test_the_alignments_affine_fit_and_gated_matching():
