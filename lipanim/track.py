@@ -551,10 +551,7 @@ class _Tracker:
         c, areas = blobs.centres, blobs.areas
         if len(c) == 0 or ok[_ROWS].all() or not ok[_ROWS].any():
             return drop
-        found = np.where(ok[:, None], est, np.nan)
-        d = np.nan_to_num(np.hypot(c[:, None, 0] - found[None, :, 0],
-                                   c[:, None, 1] - found[None, :, 1]), nan=np.inf)
-        owner = np.where(d.min(axis=1) < 1.5 * self.radius, d.argmin(axis=1), -1)  # (N,)
+        owner = _holders(c, est, ok, 1.5 * self.radius)
         for row in range(4):
             for step in (1, -1):
                 if not 0 <= row + step < 4:
@@ -716,8 +713,7 @@ class _Tracker:
         if not pairs or not big.any():
             return est, area, peak, ok
         radius = self.radius
-        gap = _gated_distances(blobs.centres, est[ok], np.inf)[0]
-        free = ~(gap < 1.5 * radius).any(axis=1)
+        free = _holders(blobs.centres, est, ok, 1.5 * radius) < 0
         if not (free & big).any():
             return est, area, peak, ok
         est, area, peak, ok = est.copy(), area.copy(), peak.copy(), ok.copy()
@@ -900,6 +896,15 @@ def _cut_short(measured: np.ndarray, usual: np.ndarray, shared: np.ndarray,
     semi_major = ellipse_frames(np.concatenate([measured, usual]))[1]
     return (shared <= 0) & small & (semi_major[:len(measured)]
                                     < CUT_MAJOR * semi_major[len(measured):])
+
+
+def _holders(centres: np.ndarray, est: np.ndarray, ok: np.ndarray, reach: float) -> np.ndarray:
+    """(N,) int: for each blob centre (N, 2) px, the nearest found (``ok`` (16,)) marker at
+    ``est`` (16, 2) px within ``reach`` px, else -1 (the blob is unclaimed)."""
+    found = np.where(ok[:, None], est, np.nan)
+    d = np.nan_to_num(np.hypot(centres[:, None, 0] - found[None, :, 0],
+                               centres[:, None, 1] - found[None, :, 1]), nan=np.inf)
+    return np.where(d.min(axis=1) < reach, d.argmin(axis=1), -1)
 
 
 def _matches(points: np.ndarray, centres: np.ndarray, radius: float):
