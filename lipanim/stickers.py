@@ -562,6 +562,19 @@ def _coverage(px, py, theta, first, grow=0.0):
 
 
 @numba.njit(cache=True, nogil=True)
+def _covered(px, py, theta, first):
+    """(N,) :func:`_coverage` (not grown) and (N,) px the distances outside the ellipse it
+    comes from, kept for the Jacobian (:func:`_jacobian`)."""
+    out, distance = np.zeros(len(px)), np.zeros(len(px))
+    for n in range(len(px)):
+        d = _outside(px[n], py[n], theta[first], theta[first + 1], theta[first + 2],
+                     theta[first + 3], 0.0, theta[first + 4])
+        distance[n] = d
+        out[n] = min(max(0.5 - d, 0.0), 1.0)
+    return out, distance
+
+
+@numba.njit(cache=True, nogil=True)
 def _union(px, py, theta, grow=0.0):
     """(N,): the larger of the two ellipses' (``theta`` (10,): two :func:`_ellipse_parameters`)
     soft coverages (:func:`_coverage`) of the pixels at ``px``, ``py`` (N,) px."""
@@ -577,14 +590,14 @@ def _fit_union(px, py, observed, theta, iterations):
     steps = np.zeros(10)
     for p in range(10):
         steps[p] = 0.05 if p % 5 < 2 else abs(theta[p]) * 1e-3 + 1e-6
-    own = (_coverage(px, py, theta, 0), _coverage(px, py, theta, 5))
-    model = np.maximum(own[0], own[1])  # = _union, its two halves kept for the Jacobian
+    (own0, far0), (own1, far1) = _covered(px, py, theta, 0), _covered(px, py, theta, 5)
+    model = np.maximum(own0, own1)  # = _union, its two halves kept for the Jacobian
     error = ((model - observed) ** 2).sum()
     damping = 1e-3
     jacobian = np.zeros((10, len(px)))
     for _ in range(iterations):
         before = error
-        _jacobian(px, py, theta, steps, own[0], own[1], model, jacobian)
+        _jacobian(px, py, theta, steps, own0, own1, far0, far1, model, jacobian)
         normal = jacobian @ jacobian.T
         gradient = jacobian @ (observed - model)
         for _ in range(5):
@@ -593,11 +606,13 @@ def _fit_union(px, py, observed, theta, iterations):
                 damped[p, p] += damping * (normal[p, p] + 1e-9)
             trial = theta + np.linalg.solve(damped, gradient)
             if trial[2] > 0 and trial[4] > 0 and trial[7] > 0 and trial[9] > 0:
-                mine = (_coverage(px, py, trial, 0), _coverage(px, py, trial, 5))
-                fitted = np.maximum(mine[0], mine[1])
+                (mine0, out0), (mine1, out1) = (_covered(px, py, trial, 0),
+                                                _covered(px, py, trial, 5))
+                fitted = np.maximum(mine0, mine1)
                 trial_error = ((fitted - observed) ** 2).sum()
                 if trial_error < error:
-                    theta, model, error, own = trial, fitted, trial_error, mine
+                    theta, model, error = trial, fitted, trial_error
+                    own0, own1, far0, far1 = mine0, mine1, out0, out1
                     damping = max(damping / 3.0, 1e-6)
                     break
             damping *= 10.0
@@ -607,10 +622,11 @@ def _fit_union(px, py, observed, theta, iterations):
 
 
 @numba.njit(cache=True, nogil=True)
-def _jacobian(px, py, theta, steps, own0, own1, model, jacobian):
+def _jacobian(px, py, theta, steps, own0, own1, far0, far1, model, jacobian):
     """Fill ``jacobian`` (10, N) with the forward differences of the model of
     :func:`_fit_union` (the ``model`` (N,), the larger of the ellipses' coverages ``own0``,
-    ``own1`` (N,)) over the parameters ``theta`` (10,) moved by ``steps`` (10,). A pixel
+    ``own1`` (N,), from their distances outside ``far0``, ``far1`` (N,) px) over the
+    parameters ``theta`` (10,) moved by ``steps`` (10,). A pixel
     more than ¼ px beyond an ellipse's soft edge (its coverage 0 or 1 and staying so over
     steps that move the edge by hundredths of a px) has zero differences for that ellipse's
     parameters: only about one pixel in ten is computed, to the same values (the same
@@ -619,8 +635,7 @@ def _jacobian(px, py, theta, steps, own0, own1, model, jacobian):
     for n in range(len(px)):
         for first in (0, 5):
             other = own1[n] if first == 0 else own0[n]
-            d = _outside(px[n], py[n], theta[first], theta[first + 1], theta[first + 2],
-                         theta[first + 3], 0.0, theta[first + 4])
+            d = far0[n] if first == 0 else far1[n]
             if d > 0.75 or d < -0.75:
                 for p in range(first, first + 5):
                     jacobian[p, n] = 0.0

@@ -179,7 +179,9 @@ def test_the_pair_fits_jacobian_is_the_dense_forward_differences():
     theta = np.concatenate([st._ellipse_parameters(c, s) for c, s in zip(centres, shapes,
                                                                           strict=True)])
     py, px = (a.ravel().astype(float) for a in np.mgrid[10:55, 10:65])
-    own = st._coverage(px, py, theta, 0), st._coverage(px, py, theta, 5)
+    (own0, far0), (own1, far1) = st._covered(px, py, theta, 0), st._covered(px, py, theta, 5)
+    own = own0, own1
+    assert np.array_equal(own0, st._coverage(px, py, theta, 0))
     model = np.maximum(*own)
     steps = np.array([0.05 if p % 5 < 2 else abs(theta[p]) * 1e-3 + 1e-6 for p in range(10)])
     dense = np.zeros((10, len(px)))
@@ -190,7 +192,7 @@ def test_the_pair_fits_jacobian_is_the_dense_forward_differences():
         dense[p] = (np.maximum(st._coverage(px, py, moved, 5 * (p // 5)), other) - model) \
             / steps[p]
     sparse = np.full((10, len(px)), np.nan)
-    st._jacobian(px, py, theta, steps, own[0], own[1], model, sparse)
+    st._jacobian(px, py, theta, steps, own0, own1, far0, far1, model, sparse)
     assert np.array_equal(sparse, dense) and 0 < (dense != 0).any(axis=0).mean() < 0.1
 
 
