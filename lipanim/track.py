@@ -113,6 +113,7 @@ DOUBLE_AREA = 0.7  # a blob under this × the median area is one sticker, not tw
 ROW_HOLD = (2.0, 0.15)  # an outer upper marker's offset from a tracked neighbour kept: radii, share
 LEVEL_DEG = 1.0  # corners level within this (degrees): the image's axes are the mouth's
 PRESSED_SKIP = 30  # frames a lost pair fitted too close to tell apart is left unfitted
+PRESSED_AREA = 0.7  # inner pairs pressed together: each showing this × its usual area
 BACKWARD_AFTER = 60  # frames tracked forward before the ones before the first good frame
 DEFAULTS = TrackConfig()
 log = logging.getLogger("lipanim")
@@ -301,6 +302,32 @@ class _Tracker:
                 pred[j] = anchor[j]
         return pred
 
+    def _plausible(self, est: np.ndarray, ok: np.ndarray, pred: np.ndarray,
+                   area: np.ndarray, fitted: list = ()) -> np.ndarray:
+        """:func:`_plausible` in the mouth's own axes. The lips' inner markers of a column
+        (:data:`_ACROSS_PAIRS`) may lie pressed together (their stickers' shapes decide)
+        where both were found in the last frame (tracked as the lips closed) or were just
+        ``fitted`` to their merged blob, and each shows :data:`PRESSED_AREA` of its usual
+        ``area`` (px², (16,)). Not where one comes back onto the other's sticker (fast
+        speech: an upper inner marker found again 15 px off, on its lower partner's), nor
+        where one is pulled halfway onto it (a repeated frame: 7 px off, at 0.6 of its area).
+
+        Before, a closed mouth lost those four to six markers for as long as it stayed
+        closed: on 56 sessions, 2 in 3 of the visible markers missed while all 16 were
+        visible were such pairs. With this, on the 56 detection 0.8394 → 0.8570 (the newly
+        found: median 0.27 px off, 1 in 54 over 2 px), identity swaps 12 → 14; on 19
+        held-out sessions 0.777 → 0.786 with the same 5 swaps; the clean sample 0.943 →
+        0.961 at 0.121 → 0.130 px."""
+        seen = np.isfinite(self.pos[:, 0])
+        pressed = _PRESSED & seen[:, None] & seen[None]
+        for a, b in fitted:
+            if _PRESSED[a, b]:
+                pressed[a, b] = pressed[b, a] = True
+        whole = area >= PRESSED_AREA * self.ref_area
+        pressed &= whole[:, None] & whole[None]
+        return _plausible(est @ self.level, ok, pred @ self.level, self.radius,
+                          self.level.T @ self.shapes @ self.level, pressed)
+
     def _shape_model(self):
         """(mean (32,), basis (32, k)) from the recent full frames, or None if too few."""
         if len(self.history) < 20:
@@ -375,7 +402,7 @@ class _Tracker:
         # each marker nearest its own prediction (else it took a neighbour's sticker)
         ok &= np.argmin(np.linalg.norm(est[:, None] - pred[None], axis=-1), axis=1) \
             == np.arange(N_MARKERS)
-        ok = _plausible(est @ self.level, ok, pred @ self.level, self.radius)
+        ok = self._plausible(est, ok, pred, area)
         if clean is None:
             alone = _alone_in_its_column(ok, seen)
             if alone.any():
@@ -392,6 +419,10 @@ class _Tracker:
             est, area, peak, ok = self._split_lost_pairs(frame, blobs, pred, est, area, peak,
                                                          ok)
         new = np.where(ok[:, None], est, np.nan)
+        # a sticker seen whole and apart shows its shape (the lip turns it: it changes)
+        whole = ok & (shared <= 0) & (area >= 0.9 * self.ref_area)
+        self.shapes[whole] = 0.5 * self.shapes[whole] + 0.5 * shape[whole]
+        new = self._refit_overlapping(frame, new, ok, shared)
         ratio = np.clip(area / self.ref_area, 0.0, 1.0)
         conf = np.where(ok, ratio * (1.0 - 0.5 * np.clip(moved / gates, 0, 1) ** 2), 0.0)
         self.prev, self.pos = self.pos, new
@@ -404,23 +435,25 @@ class _Tracker:
             self.ref_peak[ok] = 0.95 * self.ref_peak[ok] + 0.05 * peak[ok]
             self.radii = np.sqrt(self.ref_area / np.pi)
             self.radius = float(_median(self.radii))
-        # a sticker seen whole and apart shows its shape (the lip turns it: it changes)
-        whole = ok & (shared <= 0) & (area >= 0.9 * self.ref_area)
-        self.shapes[whole] = 0.5 * self.shapes[whole] + 0.5 * shape[whole]
-        self._refit_overlapping(frame, new, ok, shared)
         self._pressed = {pair: left - 1 for pair, left in self._pressed.items()
                          if left > 1 and not ok[list(pair)].any()}
         return np.where(cut[:, None], np.nan, new), np.where(cut, 0.0, conf)
 
-    def _refit_overlapping(self, frame, points, ok, shared) -> None:
+    def _refit_overlapping(self, frame, points, ok, shared) -> np.ndarray:
         """Fit the shapes of found pairs whose stickers overlap (the two layers of a corner
         or a column) from their union's outline (:func:`fit_overlapping_pair`), kept if the
         fit is close and plausible. Every frame: the lips turn the stickers and change their
         shapes, and the shared refinement with stale ones settles up to px off (the template's
         left corner sticker: 0.70 → 0.54 px RMSE on the clean session, 0.52 → 0.30 px with
-        lossless H.264)."""
-        for a, b in _LAYER_PAIRS:
+        lossless H.264). The lips' inner pairs too (:data:`_ACROSS_PAIRS`, touching as the
+        mouth closes); pressed closer than 1.3 radii, their fitted centres are taken as well:
+        one sticker is partly behind the other, and the refinement settles on what shows of
+        it (clean: 0.35 px RMS refined, 0.24 fitted). Returns ``points`` (16, 2) px so."""
+        for a, b in _LAYER_PAIRS + _ACROSS_PAIRS:
             if not (ok[a] and ok[b] and shared[a] > 0 and shared[b] > 0):
+                continue
+            pressed = (a, b) in _ACROSS_PAIRS
+            if pressed and np.linalg.norm(points[a] - points[b]) >= 1.3 * self.radius:
                 continue
             pair = [a, b]
             centres, shapes, residual = fit_overlapping_pair(
@@ -430,6 +463,9 @@ class _Tracker:
                     and np.all((areas > 0.6 * self.ref_area[pair])
                                & (areas < 1.6 * self.ref_area[pair]))):
                 self.shapes[pair] = shapes
+                if pressed:
+                    points[pair] = centres
+        return points
 
     def _held_by_its_row(self, est: np.ndarray, ok: np.ndarray, seen: np.ndarray) -> np.ndarray:
         """(16,) bool: the upper lip's outer markers (:data:`_OUTER_UPPER`) found now whose
@@ -628,6 +664,7 @@ class _Tracker:
                             nan=np.inf)
         free = centres[~(gap < 1.5 * radius).any(axis=1)]
         est, area, peak, ok = est.copy(), area.copy(), peak.copy(), ok.copy()
+        fitted = []
         for first, second, axis in _PAIRS:
             if ok[first] == ok[second]:
                 continue
@@ -665,7 +702,8 @@ class _Tracker:
                 ok[have] = False
             else:
                 est[pair], area[pair], peak[pair], ok[pair] = *fit, True
-        ok = _plausible(est @ self.level, ok, pred @ self.level, self.radius)
+                fitted.append((first, second))
+        ok = self._plausible(est, ok, pred, area, fitted)
         return est, area, peak, ok
 
     def _fitted_pair(self, frame, two: np.ndarray, pair: list, axis: int, offset: np.ndarray):
@@ -744,7 +782,7 @@ class _Tracker:
                 est[pair], area[pair], peak[pair], ok[pair] = *fit, True
                 free[k] = False
                 fitted.append((first, second))
-        ok = _plausible(est @ self.level, ok, pred @ self.level, self.radius)
+        ok = self._plausible(est, ok, pred, area, fitted)
         for pair in fitted:  # too close to tell apart: not fitted again for PRESSED_SKIP frames
             if not ok[list(pair)].all():
                 self._pressed[pair] = PRESSED_SKIP + 1
@@ -816,25 +854,34 @@ _ORDERS = np.array([(a, b, 1) for a, b in _ABOVE] + [(c, d, 0) for c, d in _LEFT
 
 
 def _plausible(points: np.ndarray, found: np.ndarray, guess: np.ndarray,
-               radius: float) -> np.ndarray:
+               radius: float, shapes: np.ndarray | None = None,
+               pressed: np.ndarray | None = None) -> np.ndarray:
     """(16,) bool: which of the ``found`` markers at ``points`` (16, 2) px to keep.
 
-    ``points`` and ``guess`` are in the mouth's own axes (its corners level:
+    ``points``, ``guess`` and ``shapes`` are in the mouth's own axes (its corners level:
     :func:`_levelling`), in which up and left mean the same whatever the camera's roll.
 
     Dropped: both markers of a pair in the wrong order (an upper-lip marker below its
     lower-lip partner, an inner corner outside its outer one; a partner that is not found
     stands at its ``guess``, the prediction) and markers closer than 1.3 ``radius`` to
     another found one (one sticker mostly over the other, or one blob taken twice: which is
-    which cannot be told)."""
+    which cannot be told). Pairs marked in ``pressed`` (16, 16) bool, given with the
+    stickers' ``shapes`` (16, 2, 2) px² (second moments), are too close only where they are
+    also nearer than 0.65 × the sum of their half-widths along the line between them (for
+    discs, the same 1.3 radii): an inner sticker is seen edge-on, a few px thick, and with the
+    lips pressed together it lies beside its partner at well under 1.3 radii (the clean
+    sample's closure: 5.9 px apart at radius 7, the two fitted to 0.1-0.4 px)."""
+    if shapes is None or pressed is None:
+        shapes, pressed = np.zeros((N_MARKERS, 2, 2)), np.zeros((N_MARKERS, N_MARKERS), bool)
     return _plausible_kernel(np.ascontiguousarray(points, dtype=np.float64),
                              np.asarray(found, dtype=np.bool_),
                              np.ascontiguousarray(guess, dtype=np.float64), float(radius),
-                             _ORDERS)
+                             np.ascontiguousarray(shapes, dtype=np.float64), _ORDERS,
+                             np.asarray(pressed, dtype=np.bool_))
 
 
 @numba.njit(cache=True, nogil=True)
-def _plausible_kernel(points, found, guess, radius, orders):
+def _plausible_kernel(points, found, guess, radius, shapes, orders, pressed):
     """:func:`_plausible`, compiled; ``orders`` (P, 3) int: first, second and the axis along
     which the first lies before the second."""
     ok = found.copy()
@@ -848,9 +895,22 @@ def _plausible_kernel(points, found, guess, radius, orders):
             ok[a] = ok[b] = False
     for i in range(len(found)):
         for j in range(len(found)):
-            if (found[i] and found[j] and j != i and math.hypot(
-                    points[i, 0] - points[j, 0], points[i, 1] - points[j, 1]) < 1.3 * radius):
-                ok[i] = False
+            if not (found[i] and found[j]) or j == i:
+                continue
+            dx, dy = points[j, 0] - points[i, 0], points[j, 1] - points[i, 1]
+            d = math.hypot(dx, dy)
+            if d >= 1.3 * radius:
+                continue
+            if d > 0.0 and pressed[i, j]:
+                ux, uy = dx / d, dy / d
+                width = 0.0
+                for k in (i, j):  # half-width along the line: 2 √(uᵀ S u)
+                    s = shapes[k]
+                    width += 2.0 * math.sqrt(max(ux * ux * s[0, 0] + 2.0 * ux * uy * s[0, 1]
+                                                 + uy * uy * s[1, 1], 0.0))
+                if d >= 0.65 * width:
+                    continue
+            ok[i] = False
     return ok
 
 
@@ -862,6 +922,9 @@ _PAIRS = [(0, 8, 0), (12, 4, 0), (1, 9, 1), (2, 10, 1), (3, 11, 1), (9, 15, 1), 
 # are the two lips' inner markers of a column).
 _LAYER_PAIRS = [(a, b) for a, b, _ in _PAIRS if (a < 8) != (b < 8)]
 _ACROSS_PAIRS = [(a, b) for a, b, _ in _PAIRS if a >= 8 and b >= 8]  # the lips' inner markers
+_PRESSED = np.zeros((N_MARKERS, N_MARKERS), dtype=np.bool_)  # _ACROSS_PAIRS, both ways
+for _a, _b in _ACROSS_PAIRS:
+    _PRESSED[_a, _b] = _PRESSED[_b, _a] = True
 _COLUMNS = [(1, 9, 15, 7), (2, 10, 14, 6), (3, 11, 13, 5)]  # top to bottom
 _ROWS = np.array(_COLUMNS).T.ravel()  # the 12 markers in them
 _UPPER_LAYERS = [(1, 9), (2, 10), (3, 11)]  # each column's outer and inner upper-lip marker

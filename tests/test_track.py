@@ -283,6 +283,62 @@ def test_a_lost_corner_pair_merged_into_one_blob_is_fitted_out_of_it(monkeypatch
     assert len(fits) == 1
 
 
+def test_the_lips_inner_markers_pressed_together_are_kept_by_their_shapes():
+    """Markers nearer than 1.3 radii are dropped (which is which cannot be told), but the
+    lips' inner pair of a column, allowed to be pressed, is judged by its stickers' widths
+    along the line between them: two edge-on stickers 3 px thick, 5.9 px apart, are kept.
+    Not without the permission, not round stickers as close, not one blob taken twice, and
+    not in the wrong order."""
+    mouth = mouth_motion(1, seed=2)[0]
+    radius = 7.0
+    edge_on = np.tile(np.diag([4.0**2, 1.5**2]), (16, 1, 1))  # semi-axes 8 and 3 px
+    discs = st.circle_shapes(np.full(16, radius))
+    allowed = np.zeros((16, 16), dtype=bool)
+    allowed[10, 14] = allowed[14, 10] = True
+    found = np.ones(16, dtype=bool)
+
+    def kept(gap, shapes, pressed):
+        points = mouth.copy()
+        points[14] = points[10] + [0.3, gap]
+        return tr._plausible(points, found, points, radius, shapes, pressed)
+
+    others = np.setdiff1d(np.arange(16), [10, 14])
+    assert tr._plausible(mouth, found, mouth, radius).all()  # the open mouth itself
+    for gap, shapes, pressed, both in ((5.9, edge_on, allowed, True),
+                                       (5.9, edge_on, np.zeros_like(allowed), False),
+                                       (5.9, discs, allowed, False),
+                                       (1.5, edge_on, allowed, False),
+                                       (-5.9, edge_on, allowed, False)):
+        ok = kept(gap, shapes, pressed)
+        assert ok[[10, 14]].all() == both and ok[[10, 14]].any() == both, gap
+        assert ok[others].all()
+    plain = kept(5.9, None, None)  # no shapes: the 1.3 radii alone
+    assert not plain[[10, 14]].any()
+
+
+def test_the_tracker_lets_an_inner_pair_lie_pressed_only_when_it_closed_so():
+    """The pressed inner pair is kept where both were found in the last frame, or were just
+    fitted to their merged blob, and each shows 0.7 of its usual area; not where one comes
+    back (lost in the last frame) or is pulled halfway onto the other's sticker."""
+    start = mouth_motion(1, seed=2)[0]
+    cfg = TrackConfig()
+    frame = render(start[None], radius=6.0)[0]
+    tracker = tr._Tracker(frame.shape, *tr._labelled(frame, st.detect_blobs(frame, cfg), cfg),
+                          cfg)
+    tracker.shapes[:] = np.diag([4.0**2, 1.5**2])  # edge-on: semi-axes 8 and 3 px
+    est = tracker.pos.copy()
+    est[14] = est[10] + [0.3, 5.9]  # pressed together, well under 1.3 radii
+    ok = np.ones(16, dtype=bool)
+    full = tracker.ref_area.copy()
+    pulled = full.copy()
+    pulled[10] *= 0.6
+    assert tracker._plausible(est, ok, est, full)[[10, 14]].all()
+    assert not tracker._plausible(est, ok, est, pulled)[[10, 14]].any()
+    tracker.pos[14] = np.nan  # lost in the last frame: it comes back onto the other's sticker
+    assert not tracker._plausible(est, ok, est, full)[[10, 14]].any()
+    assert tracker._plausible(est, ok, est, full, fitted=[(10, 14)])[[10, 14]].all()
+
+
 def test_a_row_on_the_next_rows_stickers_is_not_trusted():
     """A lower lip snapping up by more than half its thickness against its prediction: its
     inner markers land on its outer stickers, its outer ones are lost. Their own stickers

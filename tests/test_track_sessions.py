@@ -22,7 +22,8 @@ FLOORS = {"clean": (0.2, 2, 0.88), "noisy": (0.45, 2, 0.9), "hard": (0.55, 2, 0.
 _cache = {}
 
 
-def _result(name: str) -> dict:
+def _tracked(name: str) -> tuple:
+    """(points (T, 16, 2) px, truth) of the sample session ``name``, tracked once."""
     folder = SESSIONS / name
     if not (folder / "video.mp4").exists() or not (folder / "truth.json").exists():
         pytest.skip(f"no sample session {folder}")
@@ -30,8 +31,14 @@ def _result(name: str) -> dict:
         truth = load_truth(folder / "truth.json")
         points, _ = tr.track(video.read_frames(folder / "video.mp4"), config=TrackConfig())
         n = min(len(points), len(truth.points2d))
-        _cache[name] = evaluate(points[:n], truth.points2d[:n], truth.visible[:n])
+        _cache[name] = points[:n], truth
     return _cache[name]
+
+
+def _result(name: str) -> dict:
+    points, truth = _tracked(name)
+    n = len(points)
+    return evaluate(points, truth.points2d[:n], truth.visible[:n])
 
 
 @pytest.mark.parametrize("name", sorted(FLOORS))
@@ -41,6 +48,29 @@ def test_sample_session_tracking(name):
     assert result["rmse_px_all"] <= rmse
     assert result["identity_swaps"] <= swaps
     assert result["detection_rate"] >= detection
+
+
+def test_the_lips_inner_markers_are_tracked_while_the_lips_are_pressed_together():
+    # the inner markers of a column, both visible and nearer than 9 px (1.3 sticker radii:
+    # what the tracker once had to drop as one sticker over the other) while the lips are
+    # closed, are found in over half of those frames (1 in 20 before), close to where they
+    # are. Not yet in the first ten, tracked backwards from the first labelled frame, where
+    # the pairs' fits are not trusted.
+    points, truth = _tracked("clean")
+    n = len(points)
+    found, error, later = [], [], []
+    for upper, lower in tr._ACROSS_PAIRS:
+        gap = np.linalg.norm(truth.points2d[:n, upper] - truth.points2d[:n, lower], axis=1)
+        pressed = (gap < 9.0) & truth.visible[:n, upper] & truth.visible[:n, lower]
+        pair = [upper, lower]
+        found.append(np.isfinite(points[pressed][:, pair, 0]).ravel())
+        error.append(np.linalg.norm(points[pressed][:, pair]
+                                    - truth.points2d[:n][pressed][:, pair], axis=-1).ravel())
+        later.append(np.repeat(np.flatnonzero(pressed) >= 10, 2))
+    found, error, later = map(np.concatenate, (found, error, later))
+    assert later.sum() >= 120  # marker-frames: the session closes its lips for over a second
+    assert found[later].mean() >= 0.5  # 0.05 before
+    assert np.sqrt(np.nanmean(error**2)) <= 0.6
 
 
 @pytest.mark.parametrize("name", ["clean", "noisy"])
