@@ -319,9 +319,9 @@ class _Tracker:
         held-out sessions 0.777 → 0.786 with the same 5 swaps; the clean sample 0.943 →
         0.961 at 0.121 → 0.130 px."""
         seen = np.isfinite(self.pos[:, 0])
-        pressed = _PRESSED & seen[:, None] & seen[None]
+        pressed = _MAY_PRESS & seen[:, None] & seen[None]
         for a, b in fitted:
-            if _PRESSED[a, b]:
+            if _MAY_PRESS[a, b]:
                 pressed[a, b] = pressed[b, a] = True
         whole = area >= PRESSED_AREA * self.ref_area
         pressed &= whole[:, None] & whole[None]
@@ -448,7 +448,8 @@ class _Tracker:
         lossless H.264). The lips' inner pairs too (:data:`_ACROSS_PAIRS`, touching as the
         mouth closes); pressed closer than 1.3 radii, their fitted centres are taken as well:
         one sticker is partly behind the other, and the refinement settles on what shows of
-        it (clean: 0.35 px RMS refined, 0.24 fitted). Returns ``points`` (16, 2) px so."""
+        it (clean: 0.35 px RMS refined, 0.24 fitted). Returns ``points`` (16, 2) px, those
+        centres changed in place."""
         for a, b in _LAYER_PAIRS + _ACROSS_PAIRS:
             if not (ok[a] and ok[b] and shared[a] > 0 and shared[b] > 0):
                 continue
@@ -922,9 +923,9 @@ _PAIRS = [(0, 8, 0), (12, 4, 0), (1, 9, 1), (2, 10, 1), (3, 11, 1), (9, 15, 1), 
 # are the two lips' inner markers of a column).
 _LAYER_PAIRS = [(a, b) for a, b, _ in _PAIRS if (a < 8) != (b < 8)]
 _ACROSS_PAIRS = [(a, b) for a, b, _ in _PAIRS if a >= 8 and b >= 8]  # the lips' inner markers
-_PRESSED = np.zeros((N_MARKERS, N_MARKERS), dtype=np.bool_)  # _ACROSS_PAIRS, both ways
+_MAY_PRESS = np.zeros((N_MARKERS, N_MARKERS), dtype=np.bool_)  # _ACROSS_PAIRS, both ways
 for _a, _b in _ACROSS_PAIRS:
-    _PRESSED[_a, _b] = _PRESSED[_b, _a] = True
+    _MAY_PRESS[_a, _b] = _MAY_PRESS[_b, _a] = True
 _COLUMNS = [(1, 9, 15, 7), (2, 10, 14, 6), (3, 11, 13, 5)]  # top to bottom
 _ROWS = np.array(_COLUMNS).T.ravel()  # the 12 markers in them
 _UPPER_LAYERS = [(1, 9), (2, 10), (3, 11)]  # each column's outer and inner upper-lip marker
