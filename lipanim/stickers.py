@@ -553,24 +553,19 @@ def _pair_pixels(frame, x0, y0, x1, y1, weights, theta):
 def _coverage(px, py, theta, first, grow=0.0):
     """(N,): the soft coverage clip(½ + grow − distance outside, 0, 1) of the pixels at
     ``px``, ``py`` (N,) px by the ellipse of ``theta[first:first + 5]`` grown by ``grow`` px."""
-    out = np.zeros(len(px))
-    for n in range(len(px)):
-        d = _outside(px[n], py[n], theta[first], theta[first + 1], theta[first + 2],
-                     theta[first + 3], 0.0, theta[first + 4])
-        out[n] = min(max(0.5 + grow - d, 0.0), 1.0)
-    return out
+    return _covered(px, py, theta, first, grow)[0]
 
 
 @numba.njit(cache=True, nogil=True)
-def _covered(px, py, theta, first):
-    """(N,) :func:`_coverage` (not grown) and (N,) px the distances outside the ellipse it
-    comes from, kept for the Jacobian (:func:`_jacobian`)."""
+def _covered(px, py, theta, first, grow=0.0):
+    """(N,) :func:`_coverage` and (N,) px the distances outside the ellipse it comes from
+    (:func:`_outside`), kept for the Jacobian (:func:`_jacobian`)."""
     out, distance = np.zeros(len(px)), np.zeros(len(px))
     for n in range(len(px)):
         d = _outside(px[n], py[n], theta[first], theta[first + 1], theta[first + 2],
                      theta[first + 3], 0.0, theta[first + 4])
         distance[n] = d
-        out[n] = min(max(0.5 - d, 0.0), 1.0)
+        out[n] = min(max(0.5 + grow - d, 0.0), 1.0)
     return out, distance
 
 
