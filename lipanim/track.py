@@ -306,11 +306,17 @@ class _Tracker:
                    area: np.ndarray, fitted: list = ()) -> np.ndarray:
         """:func:`_plausible` in the mouth's own axes. The lips' inner markers of a column
         (:data:`_ACROSS_PAIRS`) may lie pressed together (their stickers' shapes decide)
-        where both were found in the last frame (tracked as the lips closed) or were just
-        ``fitted`` to their merged blob, and each shows :data:`PRESSED_AREA` of its usual
-        ``area`` (px², (16,)). Not where one comes back onto the other's sticker (fast
-        speech: an upper inner marker found again 15 px off, on its lower partner's), nor
+        where both were found in the last frame (tracked as the lips closed), or both were
+        lost in it and are predicted (``pred`` (16, 2) px) within 2 radii of each other (a
+        closure that lost them at first: they come back together), or were just ``fitted``
+        to their merged blob; and each shows :data:`PRESSED_AREA` of its usual ``area``
+        (px², (16,)). Not where one comes back onto the other's sticker while that one was
+        tracked, or while the two are predicted apart (fast speech: an upper inner marker
+        found again 15 px off, on its lower partner's, the two truly 21 px apart), nor
         where one is pulled halfway onto it (a repeated frame: 7 px off, at 0.6 of its area).
+        Both lost and predicted together: on 56 sessions detection 0.8576 → 0.8611 with the
+        same 14 swaps; `make perturb` hard 17 → 15 swaps; 96 perturbed noisy, stress and
+        held-out sessions 62 → 56.
 
         Before, a closed mouth lost those four to six markers for as long as it stayed
         closed: on 56 sessions, 2 in 3 of the visible markers missed while all 16 were
@@ -319,7 +325,10 @@ class _Tracker:
         held-out sessions 0.777 → 0.786 with the same 5 swaps; the clean sample 0.943 →
         0.961 at 0.121 → 0.130 px."""
         seen = np.isfinite(self.pos[:, 0])
-        pressed = _MAY_PRESS & seen[:, None] & seen[None]
+        lost = ~seen
+        gap = np.linalg.norm(pred[:, None] - pred[None], axis=-1)
+        pressed = _MAY_PRESS & ((seen[:, None] & seen[None])
+                                | (lost[:, None] & lost[None] & (gap < 2.0 * self.radius)))
         for a, b in fitted:
             if _MAY_PRESS[a, b]:
                 pressed[a, b] = pressed[b, a] = True

@@ -317,9 +317,11 @@ def test_the_lips_inner_markers_pressed_together_are_kept_by_their_shapes():
 
 
 def test_the_tracker_lets_an_inner_pair_lie_pressed_only_when_it_closed_so():
-    """The pressed inner pair is kept where both were found in the last frame, or were just
-    fitted to their merged blob, and each shows 0.7 of its usual area; not where one comes
-    back (lost in the last frame) or is pulled halfway onto the other's sticker."""
+    """The pressed inner pair is kept where both were found in the last frame, or both come
+    back together where they are predicted together, or were just fitted to their merged
+    blob, and each shows 0.7 of its usual area; not where one comes back (lost in the last
+    frame) while the other was tracked, or both come back where they are predicted apart,
+    or one is pulled halfway onto the other's sticker."""
     start = mouth_motion(1, seed=2)[0]
     cfg = TrackConfig()
     frame = render(start[None], radius=6.0)[0]
@@ -337,6 +339,12 @@ def test_the_tracker_lets_an_inner_pair_lie_pressed_only_when_it_closed_so():
     tracker.pos[14] = np.nan  # lost in the last frame: it comes back onto the other's sticker
     assert not tracker._plausible(est, ok, est, full)[[10, 14]].any()
     assert tracker._plausible(est, ok, est, full, fitted=[(10, 14)])[[10, 14]].all()
+    tracker.pos[10] = np.nan  # both lost: they may come back together where predicted so
+    assert tracker._plausible(est, ok, est, full)[[10, 14]].all()
+    apart = est.copy()
+    apart[14] = est[10] + [0.0, 2.5 * tracker.radius]  # predicted apart: the lips open
+    assert not tracker._plausible(est, ok, apart, full)[[10, 14]].any()
+    assert not tracker._plausible(est, ok, est, pulled)[[10, 14]].any()
 
 
 def test_a_row_on_the_next_rows_stickers_is_not_trusted():
