@@ -439,9 +439,11 @@ class _Tracker:
             self.history.append(new.ravel())
         if ok.any():
             self.anchor[ok] = new
-            self.ref_area[ok] = 0.95 * self.ref_area[ok] + 0.05 * np.minimum(
-                area[ok], 1.5 * self.ref_area[ok])
-            self.ref_peak[ok] = 0.95 * self.ref_peak[ok] + 0.05 * peak[ok]
+            # a pressed pair shows what one sticker leaves of the other, not its usual size
+            usual = ok & ~_pressed_together(new, ok, 1.3 * self.radius)
+            self.ref_area[usual] = 0.95 * self.ref_area[usual] + 0.05 * np.minimum(
+                area[usual], 1.5 * self.ref_area[usual])
+            self.ref_peak[usual] = 0.95 * self.ref_peak[usual] + 0.05 * peak[usual]
             self.radii = np.sqrt(self.ref_area / np.pi)
             self.radius = float(_median(self.radii))
         self._pressed = {pair: left - 1 for pair, left in self._pressed.items()
@@ -950,6 +952,20 @@ for _lip in (_UPPER, _LOWER):
     _SAME_PART[np.ix_(_lip, _lip)] = True
 for _corners, _near in (([0, 8], [0, 8, 1, 7, 9, 15]), ([4, 12], [4, 12, 3, 5, 11, 13])):
     _SAME_PART[np.ix_(_corners, _near)] = True
+
+
+def _pressed_together(points: np.ndarray, found: np.ndarray, within: float) -> np.ndarray:
+    """(16,) bool: the found lips' inner markers of a column (:data:`_ACROSS_PAIRS`) at
+    ``points`` (16, 2) px nearer to each other than ``within`` px (pressed together).
+
+    Their areas and peaks are kept out of the markers' usual ones: on the clean sample the
+    shrunken areas of its closures moved the tracker's radius and its left corner ended up
+    to 2.8 px off (RMSE 0.146 → 0.135 px without them; the 56 sessions as before)."""
+    out = np.zeros(N_MARKERS, dtype=bool)
+    for a, b in _ACROSS_PAIRS:
+        if found[a] and found[b] and np.linalg.norm(points[a] - points[b]) < within:
+            out[a] = out[b] = True
+    return out
 
 
 def _cut_short(measured: np.ndarray, usual: np.ndarray, shared: np.ndarray,

@@ -347,6 +347,20 @@ def test_the_tracker_lets_an_inner_pair_lie_pressed_only_when_it_closed_so():
     assert not tracker._plausible(est, ok, est, pulled)[[10, 14]].any()
 
 
+def test_pressed_together_marks_only_found_inner_pairs_nearer_than_the_limit():
+    """Only the two lips' inner markers of a column count, both found, nearer than the limit
+    (their areas are then kept out of the usual ones)."""
+    points = np.zeros((16, 2))
+    points[:, 0] = np.arange(16) * 100.0  # all far apart
+    points[14] = points[10] + [0.0, 5.0]  # an inner column pair, pressed
+    points[9] = points[1] + [0.0, 5.0]  # an outer and inner marker of a lip: not a pressed pair
+    found = np.ones(16, dtype=bool)
+    assert np.flatnonzero(tr._pressed_together(points, found, 8.0)).tolist() == [10, 14]
+    assert not tr._pressed_together(points, found, 4.0).any()
+    found[14] = False
+    assert not tr._pressed_together(points, found, 8.0).any()
+
+
 def test_a_row_on_the_next_rows_stickers_is_not_trusted():
     """A lower lip snapping up by more than half its thickness against its prediction: its
     inner markers land on its outer stickers, its outer ones are lost. Their own stickers
