@@ -1243,7 +1243,11 @@ def _first_good(frames, cfg: TrackConfig):
     hidden markers reported over 2 px off 6 → 1, identity swaps on the stress sessions
     3 → 0). A sticker moving faster is smeared over its own size at a half-frame exposure,
     and the pieces of such streaks pass for markers, labelled wrongly. Failing that, the
-    first such frame, moving or not.
+    first still frame where two stickers touch, split (:func:`_split_merged_pairs`): fast
+    speech with extreme shapes may show 16 apart only mid-motion (seed 9016: in one frame of
+    150, the lower lip moving 64 px a frame, labelled there 6.7 px off and 7 identity swaps;
+    labelled at a still frame with a pair split, 0.5 px off and 2 swaps). Failing that, the
+    first frame with 16 apart, moving or not.
 
     Returns (buffered frames, index of the good frame, its blobs); raises TrackingError
     (with a hint) when there is none.
@@ -1264,7 +1268,12 @@ def _first_good(frames, cfg: TrackConfig):
         scanned.append(blobs)
         if len(buffered) >= cfg.start_frames:
             break
-    if moving is not None:
+    if moving is not None:  # none still with 16 apart: one still with merged pairs split
+        for index in range(1, len(buffered)):
+            split = _split_merged_pairs(buffered[index], scanned[index], cfg)
+            if (split is not None and _labels_plausibly(split)
+                    and _still(split, scanned[index - 1])):
+                return buffered, index, split
         return buffered, *moving
     if not buffered:
         raise TrackingError("the video has no frames")

@@ -604,7 +604,8 @@ def test_the_labelled_frame_is_one_where_the_mouth_is_still():
     """Fast motion smears the stickers, and the pieces of the streaks may pass for 16 markers
     in the wrong places (a fast-speech session with motion blur was labelled wrongly and lost
     all of its identities: 31 swaps). A frame whose blobs each lie within STILL_RADII radii of
-    the frame before is labelled first; when no frame is still, the first with 16 apart."""
+    the frame before is labelled first; when no frame with 16 apart is still, a still one
+    with two stickers touching (split); else the first with 16 apart."""
     still = mouth_motion(1, seed=1)[0]
     jump = tr.STILL_RADII * 6.0 + 6.0  # px: more than STILL_RADII radii of the 6 px discs
     truth = np.stack([still, still + [jump, 0.0], still + [2 * jump, 0.0], still + [2 * jump, 0.0]])
@@ -617,6 +618,15 @@ def test_the_labelled_frame_is_one_where_the_mouth_is_still():
     assert np.abs(labelled - truth[3]).max() < 0.5
     _, start, _ = tr._first_good(iter(frames[:3]), TrackConfig())
     assert start == 1  # none still: the first with all 16 apart
+    # none still with 16 apart, but one still where a corner's two stickers touch: that one,
+    # its merged blob split
+    touching = truth.copy()
+    touching[:, 8] = touching[:, 0] + [9.0, 1.0]  # inner_0 over outer_0 (6 px discs)
+    frames = render(np.concatenate([truth[:3], touching[2:]]), noise=3.0)  # 0-2 apart, moving
+    _, start, blobs = tr._first_good(iter(frames), TrackConfig())
+    assert start == 3  # still beside frame 2 (the stickers where they were)
+    labelled = blobs.centres[tr.label_markers(blobs.centres)]
+    assert np.abs(labelled - touching[3]).max() < 1.0
 
 
 def test_green_things_elsewhere_in_view_do_not_stop_the_labelling():
