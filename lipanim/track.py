@@ -1143,12 +1143,19 @@ def _without_slivers(blobs: Blobs) -> Blobs:
 
 
 def clean_blobs(blobs: Blobs) -> Blobs | None:
-    """``blobs`` without slivers (:func:`_without_slivers`) if exactly 16 remain and none is
-    2.3 times the median (two stickers touching); else None."""
+    """``blobs`` without slivers (:func:`_without_slivers`) if exactly 16 remain, none is
+    2.3 times their median (two stickers touching) and none under 0.15 of it (a fragment of
+    a sticker that blocking broke: MPEG-4 Part 2 at FFmpeg's default bitrate made 16 of a
+    fragment, a sticker's rest and two merged, labelled wrongly: 13 identity swaps on clean
+    re-encoded so, 1 with this; turned-away corner stickers show 0.21 on the other face);
+    else None."""
     if len(blobs.areas) < N_MARKERS:
         return None
     sized = _without_slivers(blobs)
-    if len(sized.areas) != N_MARKERS or sized.areas.max() > 2.3 * _median(sized.areas):
+    if len(sized.areas) != N_MARKERS:
+        return None
+    typical = _median(sized.areas)
+    if sized.areas.max() > 2.3 * typical or sized.areas.min() < 0.15 * typical:
         return None
     return sized
 

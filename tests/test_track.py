@@ -600,6 +600,20 @@ def test_stickers_touching_in_every_frame_of_the_start_are_split_to_label_them(c
         tr.track(frames, config=TrackConfig())
 
 
+def test_a_fragment_of_a_sticker_does_not_make_sixteen():
+    """Heavy compression (MPEG-4 Part 2 at FFmpeg's default bitrate) breaks a sticker into a
+    blob and a fragment while two others merge: 16 blobs, labelled wrongly (clean re-encoded
+    so: 13 identity swaps, 1 with this). A blob under 0.15 of the median area is not taken as
+    a marker of a set of 16; the turned-away corner stickers of the other face show 0.21."""
+    centres = np.column_stack([np.arange(16) * 30.0, np.zeros(16)])
+    areas = np.full(16, 200.0)
+    assert tr.clean_blobs(st.Blobs(centres, areas)) is not None
+    areas[3] = 0.2 * 200.0  # a sticker turned away: kept
+    assert tr.clean_blobs(st.Blobs(centres, areas)) is not None
+    areas[3] = 0.13 * 200.0  # a fragment
+    assert tr.clean_blobs(st.Blobs(centres, areas)) is None
+
+
 def test_the_labelled_frame_is_one_where_the_mouth_is_still():
     """Fast motion smears the stickers, and the pieces of the streaks may pass for 16 markers
     in the wrong places (a fast-speech session with motion blur was labelled wrongly and lost
