@@ -8,7 +8,7 @@ track:  # Marker tracking in video (`lipanim track`, SPEC §1 step 1).
   min_value: 0.15  # least HSV value (brightness) of a sticker pixel (0 … 1)
   min_area: 6.0  # smallest sticker blob (px², full resolution)
   max_area: 5000.0  # largest sticker blob (px², full resolution)
-  start_frames: 150  # frames searched from the start for one showing all 16 markers (to label them)
+  start_frames: 150  # frames searched first for one showing all 16 markers to label them (later ones are searched too; up to this many before it are tracked backwards)
   gate: 0.35  # largest distance of a refined marker from its (aligned) prediction, as a fraction of the median nearest-marker distance at labelling
   reacquire_gate: 0.4  # the same for a lost marker coming back (predicted from the others)
   min_area_ratio: 0.5  # a marker showing less than this fraction of its usual area (partly hidden) is reported lost

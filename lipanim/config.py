@@ -34,7 +34,8 @@ class TrackConfig:
     min_area: float = _setting(6.0, "smallest sticker blob (px², full resolution)", above=0)
     max_area: float = _setting(5000.0, "largest sticker blob (px², full resolution)", above=0)
     start_frames: int = _setting(
-        150, "frames searched from the start for one showing all 16 markers (to label them)",
+        150, "frames searched first for one showing all 16 markers to label them (later "
+        "ones are searched too; up to this many before it are tracked backwards)",
         above=0)
     gate: float = _setting(
         0.35, "largest distance of a refined marker from its (aligned) prediction, as a "

@@ -61,10 +61,11 @@ Per frame:
    two of a pair overlap, both are fitted to their union.
 
 The first frame with 16 apart and the mouth still (within ``start_frames``; else the first
-with 16 apart, else the first whose missing blobs are pairs merged into doubles, split by
-:func:`fit_overlapping_pair`) is labelled; frames before it are tracked backwards from it,
-once :data:`BACKWARD_AFTER` frames after it have shown the mouth's shapes (the model that
-predicts lost markers).
+still one with merged pairs split by :func:`fit_overlapping_pair`, the first with 16 apart,
+the first whose missing blobs are pairs merged into doubles; else the first still one with
+16 apart later on) is labelled; frames before it are tracked backwards from it (up to
+``start_frames`` of them; earlier ones are reported lost), once :data:`BACKWARD_AFTER`
+frames after it have shown the mouth's shapes (the model that predicts lost markers).
 """
 
 import itertools
@@ -1256,20 +1257,24 @@ def _first_good(frames, cfg: TrackConfig):
     labelled at a still frame with a pair split, 0.5 px off and 2 swaps). Failing that, the
     first frame with 16 apart, moving or not.
 
-    Returns (buffered frames, index of the good frame, its blobs); raises TrackingError
-    (with a hint) when there is none.
+    None of those in the first ``cfg.start_frames``: the search goes on through the video
+    for a still frame with 16 apart (the markers out of view while the helmet is put on, a
+    long rest with some of them hidden), keeping the ``cfg.start_frames`` frames before it
+    to track backwards; the ones before those are ``skipped``.
+
+    Returns (buffered frames, index of the good frame in them, its blobs, skipped); raises
+    TrackingError (with a hint) when there is none in the whole video.
     """
+    frames = iter(frames)
     buffered, scanned, moving = [], [], None
     for frame in frames:
-        if frame.ndim != 3 or frame.shape[2] != 3 or frame.dtype != np.uint8:
-            raise TrackingError(f"frames must be (H, W, 3) uint8 RGB, got {frame.shape} "
-                                f"{frame.dtype}")
+        _check_frame(frame)
         buffered.append(frame)
         blobs = _without_strays(detect_blobs_whole(frame, cfg))
         clean = clean_blobs(blobs)
         if clean is not None and _labels_plausibly(clean):
             if scanned and _still(clean, scanned[-1]):
-                return buffered, len(buffered) - 1, clean
+                return buffered, len(buffered) - 1, clean, 0
             if moving is None:
                 moving = len(buffered) - 1, clean
         scanned.append(blobs)
@@ -1280,17 +1285,29 @@ def _first_good(frames, cfg: TrackConfig):
             split = _split_merged_pairs(buffered[index], scanned[index], cfg)
             if (split is not None and _labels_plausibly(split)
                     and _still(split, scanned[index - 1])):
-                return buffered, index, split
-        return buffered, *moving
+                return buffered, index, split, 0
+        return buffered, *moving, 0
     if not buffered:
         raise TrackingError("the video has no frames")
     for index, (frame, blobs) in enumerate(zip(buffered, scanned, strict=True)):
         split = _split_merged_pairs(frame, blobs, cfg)  # two touch in every frame
         if split is not None and _labels_plausibly(split):
-            return buffered, index, split
+            return buffered, index, split, 0
     counts = [len(_without_slivers(blobs).areas) for blobs in scanned]
+    window = deque(zip(buffered, scanned, strict=True), maxlen=cfg.start_frames + 1)
+    skipped = 0
+    for frame in frames:  # on through the video, the last start_frames kept
+        _check_frame(frame)
+        blobs = _without_strays(detect_blobs_whole(frame, cfg))
+        counts.append(len(_without_slivers(blobs).areas))
+        found = clean_blobs(blobs)
+        skipped += len(window) == window.maxlen
+        before = window[-1][1]
+        window.append((frame, blobs))
+        if found is not None and _labels_plausibly(found) and _still(found, before):
+            return [f for f, _ in window], len(window) - 1, found, skipped
     colour, most, least = cfg.marker_colour, max(counts), min(counts)
-    where = f"in the first {len(buffered)} frame{'s' * (len(buffered) > 1)}"
+    where = f"in the first {len(counts)} frame{'s' * (len(counts) > 1)}"
     if most == 0:
         raise TrackingError(
             f"found 0 {colour} blobs {where}; check track.marker_colour (and "
@@ -1298,15 +1315,20 @@ def _first_good(frames, cfg: TrackConfig):
     if most < N_MARKERS:
         raise TrackingError(
             f"found at most {most} {colour} blobs {where}, need all 16 markers in view in one "
-            "frame to label them; check track.min_area, track.min_saturation or "
-            "track.start_frames")
+            "frame to label them; check track.min_area or track.min_saturation")
     if least > N_MARKERS:
         raise TrackingError(
             f"found at least {least} {colour} blobs {where}, more than the 16 markers; "
             "narrow track.hue_tolerance or raise track.min_area / track.min_saturation")
     raise TrackingError(
         f"no frame {where} shows exactly 16 {colour} blobs (between {least} and {most}); "
-        "check track.min_area, track.hue_tolerance or track.start_frames")
+        "check track.min_area or track.hue_tolerance")
+
+
+def _check_frame(frame: np.ndarray) -> None:
+    if frame.ndim != 3 or frame.shape[2] != 3 or frame.dtype != np.uint8:
+        raise TrackingError(f"frames must be (H, W, 3) uint8 RGB, got {frame.shape} "
+                            f"{frame.dtype}")
 
 
 def track(
@@ -1317,12 +1339,17 @@ def track(
 
     Returns points (T, 16, 2) float64 px (NaN where lost) and confidence (T, 16) in [0, 1].
     ``on_frame`` is called once per frame read (progress). Raises TrackingError when there
-    are no frames or no frame among the first ``config.start_frames`` shows 16 markers.
+    are no frames or none shows the 16 markers to label them. Frames more than
+    ``config.start_frames`` before the first that does are reported lost (a warning says so).
     """
     cfg = config
     iterator = iter(frames)
     counted = counting(iterator, on_frame)
-    buffered, start, blobs = _first_good(counted, cfg)
+    buffered, start, blobs, skipped = _first_good(counted, cfg)
+    if skipped:
+        log.warning("no frame before frame %d showed the 16 markers to label them; frames 0 "
+                    "to %d (more than track.start_frames = %d before it) are reported lost",
+                    skipped + start, skipped - 1, cfg.start_frames)
     first = buffered[start]
     initial = _labelled(first, blobs, cfg)
     centres = initial[0]
@@ -1330,13 +1357,15 @@ def track(
     after, before = [], None
     for frame in itertools.chain(buffered[start + 1:], counted):
         if frame.shape != first.shape:
-            raise TrackingError(f"frame {start + 1 + len(after)} is {frame.shape}, the first "
-                                f"{first.shape}")
+            raise TrackingError(f"frame {skipped + start + 1 + len(after)} is {frame.shape}, "
+                                f"the first {first.shape}")
         after.append(forward.step(frame))
         if before is None and len(after) >= BACKWARD_AFTER:
             before, buffered = _backward(buffered[:start], initial, forward.history, cfg), None
     if before is None:
         before = _backward(buffered[:start], initial, forward.history, cfg)
+    lost = [(np.full((N_MARKERS, 2), np.nan), np.zeros(N_MARKERS))] * skipped
+    before = lost + before
     points = [p for p, _ in before] + [centres] + [p for p, _ in after]
     confidence = [c for _, c in before] + [np.ones(N_MARKERS)] + [c for _, c in after]
     points, confidence = np.stack(points), np.stack(confidence)
@@ -1355,12 +1384,13 @@ def track_live(
     are dropped, being past). Raises TrackingError as :func:`track` does.
     """
     iterator = iter(frames)
-    buffered, start, blobs = _first_good(iterator, config)
+    buffered, start, blobs, skipped = _first_good(iterator, config)
     first = buffered[start]
     initial = _labelled(first, blobs, config)
-    yield start, initial[0], np.ones(N_MARKERS)
+    yield skipped + start, initial[0], np.ones(N_MARKERS)
     tracker = _Tracker(first.shape, *initial, config)
-    for index, frame in enumerate(itertools.chain(buffered[start + 1:], iterator), start + 1):
+    for index, frame in enumerate(itertools.chain(buffered[start + 1:], iterator),
+                                  skipped + start + 1):
         if frame.shape != first.shape:
             raise TrackingError(f"frame {index} is {frame.shape}, the first {first.shape}")
         yield index, *tracker.step(frame)

@@ -626,21 +626,47 @@ def test_the_labelled_frame_is_one_where_the_mouth_is_still():
     visible = np.ones(truth.shape[:2], dtype=bool)
     visible[0, 5] = False  # frame 0 cannot be labelled
     frames = render(truth, visible, noise=3.0)
-    _, start, blobs = tr._first_good(iter(frames), TrackConfig())
+    _, start, blobs, _ = tr._first_good(iter(frames), TrackConfig())
     assert start == 3
     labelled = blobs.centres[tr.label_markers(blobs.centres)]
     assert np.abs(labelled - truth[3]).max() < 0.5
-    _, start, _ = tr._first_good(iter(frames[:3]), TrackConfig())
+    _, start, _, _ = tr._first_good(iter(frames[:3]), TrackConfig())
     assert start == 1  # none still: the first with all 16 apart
     # none still with 16 apart, but one still where a corner's two stickers touch: that one,
     # its merged blob split
     touching = truth.copy()
     touching[:, 8] = touching[:, 0] + [9.0, 1.0]  # inner_0 over outer_0 (6 px discs)
     frames = render(np.concatenate([truth[:3], touching[2:]]), noise=3.0)  # 0-2 apart, moving
-    _, start, blobs = tr._first_good(iter(frames), TrackConfig())
+    _, start, blobs, _ = tr._first_good(iter(frames), TrackConfig())
     assert start == 3  # still beside frame 2 (the stickers where they were)
     labelled = blobs.centres[tr.label_markers(blobs.centres)]
     assert np.abs(labelled - touching[3]).max() < 1.0
+
+
+def test_markers_first_in_view_after_the_start_frames_are_still_tracked(caplog):
+    """The first frame showing all 16 may come late (the helmet being put on, a long rest
+    with some markers hidden): the search goes on past track.start_frames, the last
+    start_frames before the labelled frame are tracked backwards, earlier ones reported lost
+    with a warning (it was the error "found at most 13 green blobs" before)."""
+    truth = np.repeat(mouth_motion(1, seed=1), 40, axis=0)  # a still mouth
+    visible = np.ones(truth.shape[:2], dtype=bool)
+    visible[:25, [2, 9, 14]] = False  # all 16 in view from frame 25 on (still from 26)
+    frames = render(truth, visible, noise=3.0)
+    cfg = TrackConfig(start_frames=10)
+    with caplog.at_level("WARNING", logger="lipanim"):
+        points, confidence = tr.track(frames, config=cfg)
+    assert "frames 0 to 15" in caplog.text and "frame 26" in caplog.text  # 25 moved
+    assert len(points) == 40
+    assert np.isnan(points[:16]).all() and not confidence[:16].any()
+    error = np.linalg.norm(points - truth, axis=-1)
+    tracked_back = np.isfinite(error[16:26])
+    assert (tracked_back == visible[16:26]).all()  # those in view, tracked backwards
+    assert (error[16:26][tracked_back] < 0.3).all() and (error[26:] < 0.3).all()
+    live = [index for index, _, _ in tr.track_live(iter(frames), config=cfg)]
+    assert live == list(range(26, 40))  # live mode waits for it as well
+    visible[:, 2] = False  # never 16 in the whole video: the error names the frames scanned
+    with pytest.raises(tr.TrackingError, match="found at most 15 green blobs in the first 40"):
+        tr.track(render(truth, visible), config=cfg)
 
 
 def test_green_things_elsewhere_in_view_do_not_stop_the_labelling():
