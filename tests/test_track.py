@@ -867,6 +867,26 @@ def _bad(run, tmp_path, video, *extra):
     return result.stderr
 
 
+def test_track_command_labels_a_late_first_view_and_says_what_it_lost(run, tmp_path):
+    """Markers first all in view after track.start_frames: tracks for every frame, the early
+    ones lost, a one-line warning on stderr, exit 0 (an error before)."""
+    truth = np.repeat(mouth_motion(1, seed=1), 30, axis=0)
+    visible = np.ones(truth.shape[:2], dtype=bool)
+    visible[:20, [2, 9, 14]] = False
+    video = _write_video(tmp_path / "late.mp4", render(truth, visible, noise=2.0))
+    config = tmp_path / "start.yaml"
+    config.write_text("track:\n  start_frames: 5\n")
+    out = tmp_path / "tracks.json"
+    result = run("track", video, "-o", out, "--config", config)
+    assert result.exit_code == 0, result.stderr
+    warning = [line for line in result.stderr.splitlines() if "reported lost" in line]
+    assert len(warning) == 1 and "frames 0 to 15" in warning[0] and "frame 21" in warning[0]
+    frames = json.loads(out.read_text())["frames"]
+    assert len(frames) == 30
+    assert all(p is None for f in frames[:16] for p in f["points"])
+    assert all(p is not None for f in frames[21:] for p in f["points"])
+
+
 def test_track_rejects_bad_videos(run, scene, tmp_path):
     truth, visible = scene
     text = tmp_path / "notes.mp4"
