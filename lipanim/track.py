@@ -1255,7 +1255,8 @@ def _first_good(frames, cfg: TrackConfig):
     speech with extreme shapes may show 16 apart only mid-motion (seed 9016: in one frame of
     150, the lower lip moving 64 px a frame, labelled there 6.7 px off and 7 identity swaps;
     labelled at a still frame with a pair split, 0.5 px off and 2 swaps). Failing that, the
-    first frame with 16 apart, moving or not.
+    first frame with 16 apart, moving or not; with none, the first whose missing blobs are
+    pairs merged, split (stickers that touch in every frame: close at a corner, lips shut).
 
     None of those in the first ``cfg.start_frames``: the search goes on through the video
     for a still frame with 16 apart (the markers out of view while the helmet is put on, a
