@@ -326,10 +326,10 @@ class _Tracker:
         held-out sessions 0.777 → 0.786 with the same 5 swaps; the clean sample 0.943 →
         0.961 at 0.121 → 0.130 px."""
         seen = np.isfinite(self.pos[:, 0])
-        lost = ~seen
-        gap = np.linalg.norm(pred[:, None] - pred[None], axis=-1)
-        pressed = _MAY_PRESS & ((seen[:, None] & seen[None])
-                                | (lost[:, None] & lost[None] & (gap < 2.0 * self.radius)))
+        pressed = _MAY_PRESS & seen[:, None] & seen[None]
+        for a, b in _ACROSS_PAIRS:
+            if not (seen[a] or seen[b]) and np.linalg.norm(pred[a] - pred[b]) < 2 * self.radius:
+                pressed[a, b] = pressed[b, a] = True
         for a, b in fitted:
             if _MAY_PRESS[a, b]:
                 pressed[a, b] = pressed[b, a] = True
