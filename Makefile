@@ -34,7 +34,7 @@ lint: $(STAMP) ## ruff over the code and tests
 bench: $(STAMP) ## benchmarks: prints and writes bench/out/results.md
 	$(BIN)/python bench/run.py
 
-stress: $(STAMP) ## tracking on 24 harder synthetic sessions (made once, ~20 min): bench/out/stress.md
+stress: $(STAMP) ## tracking on 24 harder synthetic sessions (made once, ~30 min): bench/out/stress.md
 	$(BIN)/python bench/stress.py
 
 perturb: $(STAMP) ## tracking on clean and hard with their frames changed (~1 min): bench/out/perturb.md
