@@ -74,6 +74,7 @@ import math
 import threading
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator
+from typing import NamedTuple
 
 import cv2
 import numba
@@ -84,7 +85,12 @@ from scipy.signal import savgol_filter
 from lipanim.config import TrackConfig
 from lipanim.errors import in_file
 from lipanim.formats import Tracks
-from lipanim.markers import MARKER_NAMES, N_MARKERS, N_PER_CONTOUR
+from lipanim.markers import (
+    CORNERS_ON_CONTOUR,
+    MARKER_NAMES,
+    N_MARKERS,
+    N_PER_CONTOUR,
+)
 from lipanim.progress import counting
 from lipanim.progress import progress as progress_bar
 from lipanim.stickers import (
@@ -121,7 +127,12 @@ log = logging.getLogger("lipanim")
 
 
 class TrackingError(ValueError):
-    """The video cannot be tracked (no frames, markers not found); the message has a hint."""
+    """The video cannot be tracked (no frames, markers not found); the message has a hint.
+    ``most``: the most blobs seen in a frame (0 when not counted)."""
+
+    def __init__(self, message: str, most: int = 0):
+        super().__init__(message)
+        self.most = most
 
 
 
@@ -145,17 +156,116 @@ def label_markers(centres: np.ndarray) -> np.ndarray:
     if centres.shape != (N_MARKERS, 2):
         raise ValueError(f"label_markers needs (16, 2) centres, got {centres.shape}")
     centres = _levelled(centres)
-    q = (centres - centres.mean(axis=0)) / np.maximum(np.ptp(centres, axis=0), 1e-9)
-    hull = list(cv2.convexHull(centres.astype(np.float32), returnPoints=False).ravel())
+    outer = _outer_contour(centres)
+    inner = np.setdiff1d(np.arange(N_MARKERS), outer)
+    return np.concatenate([_contour_order(centres, outer), _contour_order(centres, inner)])
+
+
+def _outer_contour(levelled: np.ndarray) -> np.ndarray:
+    """(8,) sorted indices of the outer contour's markers among ``levelled`` (N, 2) px, N ≥ 8
+    (see :func:`label_markers`)."""
+    q = (levelled - levelled.mean(axis=0)) / np.maximum(np.ptp(levelled, axis=0), 1e-9)
+    hull = list(cv2.convexHull(levelled.astype(np.float32), returnPoints=False).ravel())
     rest = [i for i in np.argsort(-np.abs(q[:, 1])) if i not in hull]
     while len(hull) < N_PER_CONTOUR:
         hull.append(rest.pop(0))
     if len(hull) > N_PER_CONTOUR:
         radius = np.hypot(q[hull, 0], q[hull, 1])
         hull = [hull[i] for i in np.argsort(-radius)[:N_PER_CONTOUR]]
-    outer = np.array(sorted(hull))
-    inner = np.setdiff1d(np.arange(N_MARKERS), outer)
-    return np.concatenate([_contour_order(centres, outer), _contour_order(centres, inner)])
+    return np.array(sorted(hull))
+
+
+def label_partial(centres: np.ndarray, radius: float) -> tuple | None:
+    """(order, places): (16,) indices into ``centres`` (K, 2) px, 12 <= K < 16, in SPEC
+    order, -1 for the markers not among them, and (16, 2) px where each is (the missing
+    ones: where they are expected); None where the points do not read unambiguously as a
+    whole outer contour and part of the inner one.
+
+    For videos that never show all 16: lips curled in or pressed hide inner stickers
+    throughout (the other face in extreme speech shows at most 14: its inner corners and
+    upper inner markers hidden). The outer contour is taken whole, as :func:`label_markers`
+    finds it (an outer sticker hidden throughout cannot be told from the inner one beside
+    it, which takes its place). The inner points go to the places they are nearest in x
+    (optimal assignment): a corner a tenth of the mouth's width inside its outer one, a
+    column at its outer pair's x (two there: the upper one on the upper lip). One alone in
+    its column is on the lip on whose side of the line where the lips meet it lies (that
+    line through the inner corners and the middles of full columns found; with none, the
+    middle of its outer pair); refused within ``radius`` px of it. Refused too where the
+    points with the missing ones put in their places do not label back the same
+    (:func:`label_markers`) or read as two lip contours (:func:`_plausible`)."""
+    centres = np.asarray(centres, dtype=np.float64)
+    k = len(centres)
+    if not N_MARKERS - 4 <= k < N_MARKERS or centres.shape != (k, 2):
+        raise ValueError(f"label_partial needs (12..15, 2) centres, got {centres.shape}")
+    mean, (points, turn) = centres.mean(axis=0), _levelled_turn(centres)
+    outer = _contour_order(points, _outer_contour(points))
+    inner = np.setdiff1d(np.arange(k), outer)
+    o = points[outer]  # (8, 2) the outer contour in SPEC order
+    width = o[4, 0] - o[0, 0]
+    columns = ((1, 7), (2, 6), (3, 5))  # on a contour: upper and lower of each, left to right
+    hull = cv2.convexHull(points.astype(np.float32), returnPoints=False).ravel()
+    for middle, side in ((2, 1.0), (6, -1.0)):  # inside the hull: a Cupid's bow, not deeper
+        if outer[middle] not in hull:
+            ends = o[sorted([middle - 1, middle + 1], key=lambda j: o[j, 0])]
+            line = np.interp(o[middle, 0], ends[:, 0], ends[:, 1])
+            if side * (o[middle, 1] - line) > 0.06 * width:
+                return None  # an inner marker, the outer one missing
+    # places: the two corners, then each column twice; x where each is expected
+    place_x = np.r_[o[0, 0] + 0.1 * width, o[4, 0] - 0.1 * width,
+                    np.repeat([0.5 * (o[u, 0] + o[lo, 0]) for u, lo in columns], 2)]
+    p = points[inner]
+    cost = (p[:, None, 0] - place_x[None]) ** 2
+    cost[:, :2] += (p[:, None, 1] - o[[0, 4], 1][None]) ** 2  # corners: level with their own
+    rows, places = linear_sum_assignment(cost)
+    order = np.full(N_MARKERS, -1)
+    order[:N_PER_CONTOUR] = outer
+    for corner, place in ((0, 0), (4, 1)):
+        if place in places:
+            order[N_PER_CONTOUR + corner] = inner[rows[places == place][0]]
+    meeting_x, meeting_y, alone = [], [], []
+    for c in CORNERS_ON_CONTOUR:
+        if order[N_PER_CONTOUR + c] >= 0:
+            meeting_x.append(points[order[N_PER_CONTOUR + c], 0])
+            meeting_y.append(points[order[N_PER_CONTOUR + c], 1])
+    for c, (upper, lower) in enumerate(columns):
+        mine = inner[rows[(places - 2) // 2 == c]]
+        mine = mine[np.argsort(points[mine, 1])]  # upper first
+        if len(mine) == 2:
+            order[N_PER_CONTOUR + upper], order[N_PER_CONTOUR + lower] = mine
+            meeting_x.append(points[mine, 0].mean())
+            meeting_y.append(points[mine, 1].mean())
+        elif len(mine) == 1:
+            alone.append((mine[0], upper, lower))
+    for j, upper, lower in alone:
+        if meeting_x:
+            by_x = np.argsort(meeting_x)
+            line = np.interp(points[j, 0], np.array(meeting_x)[by_x], np.array(meeting_y)[by_x])
+        else:
+            line = 0.5 * (o[upper, 1] + o[lower, 1])
+        if abs(points[j, 1] - line) < radius:
+            return None  # upper or lower: which cannot be told
+        order[N_PER_CONTOUR + (upper if points[j, 1] < line else lower)] = j
+    found = order >= 0
+    filled = np.zeros((N_MARKERS, 2))
+    filled[found] = points[order[found]]
+    for c in CORNERS_ON_CONTOUR:  # the missing ones in their places
+        filled[N_PER_CONTOUR + c] = (filled[N_PER_CONTOUR + c] if found[N_PER_CONTOUR + c]
+                                     else [place_x[c // 4], o[c, 1]])
+    for upper, lower in columns:
+        up, low = N_PER_CONTOUR + upper, N_PER_CONTOUR + lower
+        top = filled[up, 1] if found[up] else o[upper, 1]
+        bottom = filled[low, 1] if found[low] else o[lower, 1]
+        for j, share in ((up, 1 / 3), (low, 2 / 3)):
+            if not found[j]:  # between the found neighbours above and below
+                filled[j] = [0.5 * (o[upper, 0] + o[lower, 0]), top + share * (bottom - top)]
+    if (label_markers(filled) != np.arange(N_MARKERS)).any():
+        return None
+    level = filled @ _levelling(filled[0], filled[4])
+    if not _plausible(level, found, level, radius)[found].all():
+        return None
+    places = filled @ turn.T + mean
+    places[found] = centres[order[found]]
+    return order, places
 
 
 def _levelling(left: np.ndarray, right: np.ndarray) -> np.ndarray:
@@ -178,11 +288,18 @@ def _levelled(centres: np.ndarray) -> np.ndarray:
     mislabels the rendered sessions from 20° of roll; levelled, every frame of clean and
     noisy labels as upright to 30° (beyond, the leftmost point of an open mouth may be a
     lip's, not a corner: 90 % at 40°)."""
+    return _levelled_turn(centres)[0]
+
+
+def _levelled_turn(centres: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(:func:`_levelled` ``centres`` (N, 2) px, the (2, 2) turn it applied to them less
+    their mean)."""
+    turn = np.eye(2)
     turned = centres - centres.mean(axis=0)
     for _ in range(2):
-        turned = turned @ _levelling(turned[np.argmin(turned[:, 0])],
-                                     turned[np.argmax(turned[:, 0])])
-    return turned
+        step = _levelling(turned[np.argmin(turned[:, 0])], turned[np.argmax(turned[:, 0])])
+        turned, turn = turned @ step, turn @ step
+    return turned, turn
 
 
 def _contour_order(centres: np.ndarray, members: np.ndarray) -> np.ndarray:
@@ -225,15 +342,20 @@ def _map_point(src: np.ndarray, dst: np.ndarray, weights: np.ndarray,
 class _Tracker:
     """Frame-to-frame state: positions, velocities, anchors for lost markers, areas."""
 
-    def __init__(self, frame_shape, centres, areas, peaks, shapes, cfg: TrackConfig):
+    def __init__(self, frame_shape, start: "_Start", cfg: TrackConfig):
+        """From the labelled frame's ``start``; markers not ``found`` there are lost from the
+        first frame on, expected at their ``centres``, the size of the median found one."""
+        centres, found = start.centres, start.found
         self.cfg = cfg
-        self.shapes = shapes.copy()  # (16, 2, 2) px²: each sticker's image ellipse
+        self.shapes = start.shapes.copy()  # (16, 2, 2) px²: each sticker's image ellipse
+        self.shapes[~found] = np.median(self.shapes[found], axis=0)
         self.h, self.w = frame_shape[:2]
-        self.pos = centres.copy()
+        self.pos = np.where(found[:, None], centres, np.nan)
         self.prev = np.full_like(centres, np.nan)
         self.anchor = np.broadcast_to(centres, (N_MARKERS, N_MARKERS, 2)).copy()
-        self.ref_area = areas.copy()
-        self.ref_peak = peaks.copy()
+        areas = np.where(found, start.areas, _median(start.areas[found]))
+        self.ref_area = areas
+        self.ref_peak = np.where(found, start.peaks, _median(start.peaks[found]))
         self.radii = np.sqrt(areas / np.pi)
         self.radius = float(_median(self.radii))  # px: a typical sticker's
         spacing = np.linalg.norm(centres[:, None] - centres[None], axis=-1)
@@ -247,7 +369,7 @@ class _Tracker:
         # image → the mouth's own axes (its corners level): the checks of which marker lies
         # above or left of which hold in those, for a camera rolled about its axis too
         self.level = _levelling(centres[0], centres[4])
-        self.history = deque([centres.ravel()], maxlen=300)
+        self.history = deque([centres.ravel()] * bool(found.all()), maxlen=300)
         self._model, self._model_age = None, 0
         self._split_skip = False  # the last try at labelling with merged pairs split failed
         self._pressed = {}  # pairs fitted too close to tell apart: frames left to skip them
@@ -1143,17 +1265,17 @@ def _without_slivers(blobs: Blobs) -> Blobs:
     return Blobs(centres=blobs.centres[keep], areas=blobs.areas[keep])
 
 
-def clean_blobs(blobs: Blobs) -> Blobs | None:
-    """``blobs`` without slivers (:func:`_without_slivers`) if exactly 16 remain, none is
+def clean_blobs(blobs: Blobs, count: int = N_MARKERS) -> Blobs | None:
+    """``blobs`` without slivers (:func:`_without_slivers`) if exactly ``count`` remain, none is
     2.3 times their median (two stickers touching) and none under 0.15 of it (a fragment of
     a sticker that blocking broke: MPEG-4 Part 2 at FFmpeg's default bitrate made 16 of a
     fragment, a sticker's rest and two merged, labelled wrongly: 13 identity swaps on clean
     re-encoded so, 1 with this; turned-away corner stickers show 0.21 on the other face);
     else None."""
-    if len(blobs.areas) < N_MARKERS:
+    if len(blobs.areas) < count:
         return None
     sized = _without_slivers(blobs)
-    if len(sized.areas) != N_MARKERS:
+    if len(sized.areas) != count:
         return None
     typical = _median(sized.areas)
     if sized.areas.max() > 2.3 * typical or sized.areas.min() < 0.15 * typical:
@@ -1176,11 +1298,19 @@ def _without_strays(blobs: Blobs) -> Blobs:
 
 
 def _labels_plausibly(blobs: Blobs) -> bool:
-    """Whether 16 blobs labelled by :func:`label_markers` read as two lip contours."""
+    """Whether 16 blobs labelled by :func:`label_markers` read as two lip contours (12-15:
+    whether :func:`label_partial` reads them)."""
+    radius = _blob_radius(blobs)
+    if len(blobs.areas) < N_MARKERS:
+        return label_partial(blobs.centres, radius) is not None
     labelled = blobs.centres[label_markers(blobs.centres)]
     labelled = labelled @ _levelling(labelled[0], labelled[4])
-    radius = float(np.sqrt(_median(blobs.areas) / np.pi))
     return bool(_plausible(labelled, np.ones(N_MARKERS, dtype=bool), labelled, radius).all())
+
+
+def _blob_radius(blobs: Blobs) -> float:
+    """px: the radius of a disc of the ``blobs``' median area."""
+    return float(np.sqrt(_median(blobs.areas) / np.pi))
 
 
 def _split_merged_pairs(frame: np.ndarray, blobs: Blobs, cfg: TrackConfig) -> Blobs | None:
@@ -1241,7 +1371,7 @@ def _still(blobs: Blobs, before: Blobs) -> bool:
     return bool((d.min(axis=1) < STILL_RADII * radius).all())
 
 
-def _first_good(frames, cfg: TrackConfig):
+def _first_good(frames, cfg: TrackConfig, shown: int = N_MARKERS):
     """Scan up to cfg.start_frames frames for one with exactly 16 blobs, none of them
     twice the usual size (two stickers touching) — slivers under 15 % of it and strays far
     from the rest ignored — and the mouth still (:func:`_still`, every sticker within a
@@ -1263,8 +1393,12 @@ def _first_good(frames, cfg: TrackConfig):
     long rest with some of them hidden), keeping the ``cfg.start_frames`` frames before it
     to track backwards; the ones before those are ``skipped``.
 
+    With ``shown`` under 16, the good frame shows that many markers apart, read by
+    :func:`label_partial` (no pairs split).
+
     Returns (buffered frames, index of the good frame in them, its blobs, skipped); raises
-    TrackingError (with a hint) when there is none in the whole video.
+    TrackingError (with a hint and the most blobs a frame showed) when there is none in the
+    whole video.
     """
     frames = iter(frames)
     buffered, scanned, moving = [], [], None
@@ -1272,7 +1406,7 @@ def _first_good(frames, cfg: TrackConfig):
         _check_frame(frame)
         buffered.append(frame)
         blobs = _without_strays(detect_blobs_whole(frame, cfg))
-        clean = clean_blobs(blobs)
+        clean = clean_blobs(blobs, shown)
         if clean is not None and _labels_plausibly(clean):
             if scanned and _still(clean, scanned[-1]):
                 return buffered, len(buffered) - 1, clean, 0
@@ -1281,8 +1415,9 @@ def _first_good(frames, cfg: TrackConfig):
         scanned.append(blobs)
         if len(buffered) >= cfg.start_frames:
             break
+    whole = shown == N_MARKERS
     if moving is not None:  # none still with 16 apart: one still with merged pairs split
-        for index in range(1, len(buffered)):
+        for index in range(1, len(buffered) * whole):
             split = _split_merged_pairs(buffered[index], scanned[index], cfg)
             if (split is not None and _labels_plausibly(split)
                     and _still(split, scanned[index - 1])):
@@ -1291,7 +1426,7 @@ def _first_good(frames, cfg: TrackConfig):
     if not buffered:
         raise TrackingError("the video has no frames")
     for index, (frame, blobs) in enumerate(zip(buffered, scanned, strict=True)):
-        split = _split_merged_pairs(frame, blobs, cfg)  # two touch in every frame
+        split = _split_merged_pairs(frame, blobs, cfg) if whole else None  # two touch always
         if split is not None and _labels_plausibly(split):
             return buffered, index, split, 0
     counts = [len(_without_slivers(blobs).areas) for blobs in scanned]
@@ -1301,7 +1436,7 @@ def _first_good(frames, cfg: TrackConfig):
         _check_frame(frame)
         blobs = _without_strays(detect_blobs_whole(frame, cfg))
         counts.append(len(_without_slivers(blobs).areas))
-        found = clean_blobs(blobs)
+        found = clean_blobs(blobs, shown)
         skipped += len(window) == window.maxlen
         before = window[-1][1]
         window.append((frame, blobs))
@@ -1310,20 +1445,23 @@ def _first_good(frames, cfg: TrackConfig):
     colour, most, least = cfg.marker_colour, max(counts), min(counts)
     where = f"in the first {len(counts)} frame{'s' * (len(counts) > 1)}"
     if most == 0:
-        raise TrackingError(
-            f"found 0 {colour} blobs {where}; check track.marker_colour (and "
-            "track.hue_tolerance, track.min_saturation, track.min_area)")
-    if most < N_MARKERS:
-        raise TrackingError(
-            f"found at most {most} {colour} blobs {where}, need all 16 markers in view in one "
-            "frame to label them; check track.min_area or track.min_saturation")
-    if least > N_MARKERS:
-        raise TrackingError(
-            f"found at least {least} {colour} blobs {where}, more than the 16 markers; "
-            "narrow track.hue_tolerance or raise track.min_area / track.min_saturation")
-    raise TrackingError(
-        f"no frame {where} shows exactly 16 {colour} blobs (between {least} and {most}); "
-        "check track.min_area or track.hue_tolerance")
+        message = (f"found 0 {colour} blobs {where}; check track.marker_colour (and "
+                   "track.hue_tolerance, track.min_saturation, track.min_area)")
+    elif shown < N_MARKERS:
+        message = (f"found at most {most} {colour} blobs {where}, and no still frame with "
+                   f"{shown} apart that read as the 8 outer markers and some inner ones; need "
+                   "all 16 in view in one frame, or the outer 8 and 4 or more inner, to label "
+                   "them; check track.min_area or track.min_saturation")
+    elif most < N_MARKERS:
+        message = (f"found at most {most} {colour} blobs {where}, need all 16 markers in view "
+                   "in one frame to label them; check track.min_area or track.min_saturation")
+    elif least > N_MARKERS:
+        message = (f"found at least {least} {colour} blobs {where}, more than the 16 markers; "
+                   "narrow track.hue_tolerance or raise track.min_area / track.min_saturation")
+    else:
+        message = (f"no frame {where} shows exactly 16 {colour} blobs (between {least} and "
+                   f"{most}); check track.min_area or track.hue_tolerance")
+    raise TrackingError(message, most)
 
 
 def _check_frame(frame: np.ndarray) -> None:
@@ -1334,27 +1472,33 @@ def _check_frame(frame: np.ndarray) -> None:
 
 def track(
     frames: Iterable[np.ndarray], *, config: TrackConfig = DEFAULTS,
-    on_frame: Callable[[], None] | None = None,
+    on_frame: Callable[[], None] | None = None, shown: int = N_MARKERS,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Track the 16 markers through ``frames`` (iterable of (H, W, 3) uint8 RGB).
 
     Returns points (T, 16, 2) float64 px (NaN where lost) and confidence (T, 16) in [0, 1].
     ``on_frame`` is called once per frame read (progress). Raises TrackingError when there
-    are no frames or none shows the 16 markers to label them. Frames more than
+    are no frames or none shows the 16 markers to label them (``shown`` 12-15: that many,
+    the outer 8 among them; the others are lost until they show). Frames more than
     ``config.start_frames`` before the first that does are reported lost (a warning says so).
     """
     cfg = config
     iterator = iter(frames)
     counted = counting(iterator, on_frame)
-    buffered, start, blobs, skipped = _first_good(counted, cfg)
+    buffered, start, blobs, skipped = _first_good(counted, cfg, shown)
     if skipped:
-        log.warning("no frame before frame %d showed the 16 markers to label them; frames 0 "
+        log.warning("no frame before frame %d showed the markers to label them; frames 0 "
                     "to %d (more than track.start_frames = %d before it) are reported lost",
                     skipped + start, skipped - 1, cfg.start_frames)
     first = buffered[start]
     initial = _labelled(first, blobs, cfg)
-    centres = initial[0]
-    forward = _Tracker(first.shape, *initial, cfg)
+    if not initial.found.all():
+        log.warning("labelled at frame %d with %s not in view (taken as hidden by the lips; "
+                    "an outer marker hidden throughout would have its inner partner in its "
+                    "place); lost until they show", skipped + start,
+                    ", ".join(np.array(MARKER_NAMES)[~initial.found]))
+    centres = np.where(initial.found[:, None], initial.centres, np.nan)
+    forward = _Tracker(first.shape, initial, cfg)
     after, before = [], None
     for frame in itertools.chain(buffered[start + 1:], counted):
         if frame.shape != first.shape:
@@ -1368,7 +1512,7 @@ def track(
     lost = [(np.full((N_MARKERS, 2), np.nan), np.zeros(N_MARKERS))] * skipped
     before = lost + before
     points = [p for p, _ in before] + [centres] + [p for p, _ in after]
-    confidence = [c for _, c in before] + [np.ones(N_MARKERS)] + [c for _, c in after]
+    confidence = [c for _, c in before] + [initial.found * 1.0] + [c for _, c in after]
     points, confidence = np.stack(points), np.stack(confidence)
     if cfg.smooth > 1:
         points = smooth(points, cfg.smooth)
@@ -1382,14 +1526,16 @@ def track_live(
 
     Yields (frame index, points (16, 2) float64 px NaN where lost, confidence (16,)) from
     the first good frame on (it waits for one, as :func:`track` does; the frames before it
-    are dropped, being past). Raises TrackingError as :func:`track` does.
+    are dropped, being past; a live source cannot be read again, so a partial view is not
+    labelled: markers hidden for a moment at the start would be taken for hidden throughout).
+    Raises TrackingError as :func:`track` does.
     """
     iterator = iter(frames)
     buffered, start, blobs, skipped = _first_good(iterator, config)
     first = buffered[start]
     initial = _labelled(first, blobs, config)
-    yield skipped + start, initial[0], np.ones(N_MARKERS)
-    tracker = _Tracker(first.shape, *initial, config)
+    yield skipped + start, initial.centres, np.ones(N_MARKERS)
+    tracker = _Tracker(first.shape, initial, config)
     for index, frame in enumerate(itertools.chain(buffered[start + 1:], iterator),
                                   skipped + start + 1):
         if frame.shape != first.shape:
@@ -1397,27 +1543,56 @@ def track_live(
         yield index, *tracker.step(frame)
 
 
-def _labelled(first: np.ndarray, blobs: Blobs, cfg: TrackConfig) -> tuple:
-    """The first good frame's markers in SPEC order, refined: centres (16, 2) px, areas,
-    peaks and shapes, the tracker's starting state."""
+class _Start(NamedTuple):
+    """The labelled frame's markers in SPEC order, the trackers' starting state: centres
+    (16, 2) px (of those not ``found``: where they are expected), areas (16,) px², peaks
+    (16,), shapes (16, 2, 2) px² and found (16,) bool."""
+
+    centres: np.ndarray
+    areas: np.ndarray
+    peaks: np.ndarray
+    shapes: np.ndarray
+    found: np.ndarray
+
+
+def _labelled(first: np.ndarray, blobs: Blobs, cfg: TrackConfig) -> _Start:
+    """The first good frame's markers (16 ``blobs``, or 12-15 read by :func:`label_partial`)
+    labelled and refined."""
     weights = colour_weights(cfg.marker_colour)
-    order = label_markers(blobs.centres)
+    found = np.ones(N_MARKERS, dtype=bool)
+    if len(blobs.areas) == N_MARKERS:
+        order, places = label_markers(blobs.centres), blobs.centres
+    else:
+        order, places = label_partial(blobs.centres, _blob_radius(blobs))
+        found = order >= 0
+        order = order[found]
     discs = circle_shapes(np.sqrt(blobs.areas[order] / np.pi))
     centres, areas, peaks, shapes, shared = refine_centres(
         first, blobs.centres[order], discs, weights=weights, reach=1.5)
     shapes = np.where((shared <= 0)[:, None, None], shapes, discs)
     centres, areas, peaks, _, _ = refine_centres(first, centres, shapes, weights=weights,
                                                  reach=1.5)
-    return centres, areas, peaks, shapes
+    full = np.array(places, dtype=np.float64)
+    full[found] = centres
+    return _Start(full, _spread(areas, found), _spread(peaks, found), _spread(shapes, found),
+                  found)
 
 
-def _backward(frames: list, start: tuple, history: deque, cfg: TrackConfig) -> list:
+def _spread(values: np.ndarray, found: np.ndarray) -> np.ndarray:
+    """``values`` (K, ...) of the found markers put in their places of 16 (zeros
+    elsewhere)."""
+    out = np.zeros((N_MARKERS, *values.shape[1:]))
+    out[found] = values
+    return out
+
+
+def _backward(frames: list, start: _Start, history: deque, cfg: TrackConfig) -> list:
     """(points, confidence) of the ``frames`` before the first good one, tracked backwards
     from it (``start``: its centres, areas, peaks and shapes) with the mouth shapes seen
     since (``history``: the shape model for the markers it loses)."""
     if not frames:
         return []
-    backward = _Tracker(frames[0].shape, *start, cfg)
+    backward = _Tracker(frames[0].shape, start, cfg)
     backward.history = deque(history, maxlen=history.maxlen)
     return [backward.step(f) for f in reversed(frames)][::-1]
 
@@ -1480,12 +1655,24 @@ def track_video(path, config: TrackConfig = DEFAULTS, *, progress: bool = False)
 
     info = video.probe(path)
     prepare_kernels()
-    with progress_bar(progress and info.frames > 300, info.frames, "tracking") as advance:
+
+    def tracked(shown: int, what: str):
+        with progress_bar(progress and info.frames > 300, info.frames, what) as advance:
+            return track(video.read_frames(path), config=config, on_frame=advance,
+                         shown=shown)
+
+    try:
         try:
-            points, confidence = track(video.read_frames(path), config=config,
-                                       on_frame=advance)
+            points, confidence = tracked(N_MARKERS, "tracking")
         except TrackingError as e:
-            raise in_file(path, str(e)) from None
+            if not N_MARKERS - 4 <= e.most < N_MARKERS:
+                raise
+            log.warning("%s: no frame shows all 16 markers (at most %d); reading it again to "
+                        "label them from a frame with %d, the outer 8 among them",
+                        path, e.most, e.most)
+            points, confidence = tracked(e.most, "tracking again")
+    except TrackingError as e:
+        raise in_file(path, str(e)) from None
     return Tracks(video=str(path), fps=info.fps, image_size=(info.width, info.height),
                   times=np.arange(len(points)) / info.fps, points=points,
                   confidence=confidence)

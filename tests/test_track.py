@@ -222,7 +222,7 @@ def test_a_blurred_sticker_is_not_split_for_a_partner_predicted_across_the_open_
     frame = render(truth[None], radius=6.0)[0]
     cfg = TrackConfig()
     blobs = st.detect_blobs(frame, cfg)
-    tracker = tr._Tracker(frame.shape, *tr._labelled(frame, blobs, cfg), cfg)
+    tracker = tr._Tracker(frame.shape, tr._labelled(frame, blobs, cfg), cfg)
     hidden = np.ones((2, 16), dtype=bool)
     hidden[:, 9] = False  # inner_1's sticker behind the upper lip's edge
     smear = np.repeat(truth[None], 2, axis=0)
@@ -250,8 +250,8 @@ def test_a_lost_corner_pair_merged_into_one_blob_is_fitted_out_of_it(monkeypatch
     start = mouth_motion(1, seed=3)[0]
     cfg = TrackConfig()
     labelled = render(start[None], radius=6.0)[0]
-    tracker = tr._Tracker(labelled.shape, *tr._labelled(labelled, st.detect_blobs(labelled, cfg),
-                                                         cfg), cfg)
+    tracker = tr._Tracker(labelled.shape, tr._labelled(labelled, st.detect_blobs(labelled, cfg),
+                                                        cfg), cfg)
     truth = start.copy()
     truth[8] = truth[0] + [9.0, 1.0]  # the corners pressed together: one blob
     tracker.anchor[0] = tracker.anchor[8] = truth + [[0.5, -0.5]]  # so when last seen
@@ -325,8 +325,7 @@ def test_the_tracker_lets_an_inner_pair_lie_pressed_only_when_it_closed_so():
     start = mouth_motion(1, seed=2)[0]
     cfg = TrackConfig()
     frame = render(start[None], radius=6.0)[0]
-    tracker = tr._Tracker(frame.shape, *tr._labelled(frame, st.detect_blobs(frame, cfg), cfg),
-                          cfg)
+    tracker = tr._Tracker(frame.shape, tr._labelled(frame, st.detect_blobs(frame, cfg), cfg), cfg)
     tracker.shapes[:] = np.diag([4.0**2, 1.5**2])  # edge-on: semi-axes 8 and 3 px
     est = tracker.pos.copy()
     est[14] = est[10] + [0.3, 5.9]  # pressed together, well under 1.3 radii
@@ -466,8 +465,9 @@ def test_the_shape_model_follows_a_jaw_that_one_affine_map_cannot():
     rng = np.random.default_rng(0)
     cfg = TrackConfig()
     areas = np.full(16, np.pi * 36.0)
-    tracker = tr._Tracker((480, 640), rest, areas, np.full(16, 100.0),
-                          st.circle_shapes(np.full(16, 6.0)), cfg)
+    start = tr._Start(rest, areas, np.full(16, 100.0), st.circle_shapes(np.full(16, 6.0)),
+                      np.ones(16, dtype=bool))
+    tracker = tr._Tracker((480, 640), start, cfg)
     for s in rng.uniform(0.0, 20.0, 60):  # full views seen so far
         tracker.history.append((rest + s * jaw + rng.normal(0, 0.1, (16, 2))).ravel())
     now = rest + 15.0 * jaw  # this frame's stickers
@@ -667,6 +667,60 @@ def test_markers_first_in_view_after_the_start_frames_are_still_tracked(caplog):
     visible[:, 2] = False  # never 16 in the whole video: the error names the frames scanned
     with pytest.raises(tr.TrackingError, match="found at most 15 green blobs in the first 40"):
         tr.track(render(truth, visible), config=cfg)
+
+
+def test_label_partial_reads_the_outer_contour_and_the_inner_markers_in_view():
+    """12-15 points, the outer 8 among them: the inner ones in view get their places, the
+    others -1 and a place where they would be; refused where a lone inner point lies on
+    the line where the lips meet, or where an outer one is missing, its inner partner
+    inside a Cupid's bow deeper than any (on the 3 samples' and 24 stress sessions' truth:
+    with 1-4 inner markers dropped at random, 1 of 6,324 frames labelled wrongly)."""
+    truth = mouth_motion(40, seed=2)
+    rng = np.random.default_rng(0)
+    for points in truth:
+        for hidden in ([8, 12], [9, 10, 11], [8, 12, 9, 10], [13]):
+            shown = np.setdiff1d(np.arange(16), hidden)
+            shuffle = rng.permutation(len(shown))
+            order, places = tr.label_partial(points[shown][shuffle], 6.0)
+            expected = np.full(16, -1)
+            expected[shown] = np.argsort(shuffle)
+            assert (order == expected).all()
+            assert np.abs(places[shown] - points[shown]).max() < 1e-9
+            assert (tr.label_markers(places) == np.arange(16)).all()  # in their places
+    points = truth[0].copy()
+    shown = np.setdiff1d(np.arange(16), [15])
+    assert tr.label_partial(points[shown], 6.0) is not None
+    meets = np.interp(points[9, 0], points[[8, 10], 0], [points[8, 1], points[[10, 14], 1].mean()])
+    points[9, 1] = meets + 3.0  # inner_1 alone in its column, 3 px off where the lips meet
+    assert tr.label_partial(points[shown], 6.0) is None
+    with pytest.raises(ValueError, match="12..15"):
+        tr.label_partial(truth[0][:11], 6.0)
+
+
+def test_inner_markers_hidden_throughout_are_tracked_from_a_partial_labelling(caplog):
+    """Lips curled in may hide inner markers in every frame (the other face in extreme
+    speech: never more than 14 of 16, an error before). The first pass fails saying the
+    most it saw; labelled from a frame with that many (``shown``), the others lost until
+    they show, then found with their identities."""
+    truth = mouth_motion(60, seed=1)
+    visible = np.ones(truth.shape[:2], dtype=bool)
+    visible[:, [8, 12]] = False  # the inner corners, throughout
+    visible[:30, 10] = False  # the upper middle inner marker, until frame 30
+    frames = render(truth, visible, noise=2.0)
+    cfg = TrackConfig()
+    with pytest.raises(tr.TrackingError) as error:
+        tr.track(frames, config=cfg)
+    assert error.value.most == 14
+    for shown, labelled in ((13, 1), (14, 31)):
+        caplog.clear()
+        with caplog.at_level("WARNING", logger="lipanim"):
+            points, confidence = tr.track(frames, config=cfg, shown=shown)
+        assert f"labelled at frame {labelled} with inner_0" in caplog.text
+        error_px = np.linalg.norm(points - truth, axis=-1)
+        assert (np.isfinite(error_px) == visible).all()  # inner_2 found from frame 30 on
+        assert (confidence[~visible] == 0).all() and np.nanmax(error_px) < 0.3
+    with pytest.raises(tr.TrackingError, match="at most 14"):  # live waits for all 16
+        list(tr.track_live(iter(frames), config=cfg))
 
 
 def test_green_things_elsewhere_in_view_do_not_stop_the_labelling():
@@ -887,6 +941,26 @@ def test_track_command_labels_a_late_first_view_and_says_what_it_lost(run, tmp_p
     assert all(p is not None for f in frames[21:] for p in f["points"])
 
 
+def test_track_command_labels_a_video_that_never_shows_all_16(run, tmp_path):
+    """No frame with all 16: `lipanim track` reads the video again and labels it from a
+    frame with the outer 8 and the inner ones in view; warnings say so, exit 0."""
+    truth = mouth_motion(40, seed=1)
+    visible = np.ones(truth.shape[:2], dtype=bool)
+    visible[:, [9, 11]] = False
+    video = _write_video(tmp_path / "curled.mp4", render(truth, visible, noise=2.0))
+    out = tmp_path / "tracks.json"
+    result = run("track", video, "-o", out)
+    assert result.exit_code == 0, result.stderr
+    assert "no frame shows all 16 markers (at most 14); reading it again" in result.stderr
+    assert "with inner_1, inner_3 not in view" in result.stderr
+    frames = json.loads(out.read_text())["frames"]
+    assert len(frames) == 40
+    assert all(f["points"][9] is None and f["points"][11] is None for f in frames)
+    error = [np.hypot(*(np.array(p) - t)) for f, tr_ in zip(frames, truth, strict=True)
+             for p, t in zip(f["points"], tr_, strict=True) if p is not None]
+    assert len(error) == 40 * 14 and np.sqrt(np.mean(np.square(error))) < 0.2
+
+
 def test_track_rejects_bad_videos(run, scene, tmp_path):
     truth, visible = scene
     text = tmp_path / "notes.mp4"
@@ -901,9 +975,12 @@ def test_track_rejects_bad_videos(run, scene, tmp_path):
     assert "found 0 green blobs in the first 3 frames; check track.marker_colour" in _bad(
         run, tmp_path, skin)
     few = visible[:3].copy()
-    few[:, [2, 9, 14]] = False
-    assert "found at most 13 green blobs" in _bad(
+    few[:, [2, 9, 14, 11, 13]] = False
+    assert "found at most 11 green blobs" in _bad(
         run, tmp_path, _write_video(tmp_path / "few.mp4", render(truth[:3], few)))
+    with pytest.raises(tr.TrackingError, match="at most 11 green blobs in the first 3 frames, "
+                       "and no still frame with 12 apart that read as the 8 outer markers"):
+        tr.track(render(truth[:3], few), config=TrackConfig(), shown=12)
     config = tmp_path / "blue.yaml"
     config.write_text("track:\n  marker_colour: blue\n")
     good = _write_video(tmp_path / "good.mp4", render(truth[:3], visible[:3]))
