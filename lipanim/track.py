@@ -1492,11 +1492,7 @@ def track(
                     skipped + start, skipped - 1, cfg.start_frames)
     first = buffered[start]
     initial = _labelled(first, blobs, cfg)
-    if not initial.found.all():
-        log.warning("labelled at frame %d with %s not in view (taken as hidden by the lips; "
-                    "an outer marker hidden throughout would have its inner partner in its "
-                    "place); lost until they show", skipped + start,
-                    ", ".join(np.array(MARKER_NAMES)[~initial.found]))
+    _warn_of_missing(initial, skipped + start)
     centres = np.where(initial.found[:, None], initial.centres, np.nan)
     forward = _Tracker(first.shape, initial, cfg)
     after, before = [], None
@@ -1520,27 +1516,39 @@ def track(
 
 
 def track_live(
-    frames: Iterable[np.ndarray], *, config: TrackConfig = DEFAULTS,
+    frames: Iterable[np.ndarray], *, config: TrackConfig = DEFAULTS, shown: int = N_MARKERS,
 ) -> Iterator[tuple[int, np.ndarray, np.ndarray]]:
     """Track forward only, a frame at a time as ``frames`` arrive (a camera, `stream send`).
 
     Yields (frame index, points (16, 2) float64 px NaN where lost, confidence (16,)) from
     the first good frame on (it waits for one, as :func:`track` does; the frames before it
-    are dropped, being past; a live source cannot be read again, so a partial view is not
-    labelled: markers hidden for a moment at the start would be taken for hidden throughout).
-    Raises TrackingError as :func:`track` does.
+    are dropped, being past). ``shown`` as in :func:`track`: a camera cannot be read again,
+    and markers hidden for a moment as it starts would be taken for hidden throughout, so
+    only a video file read again is labelled from fewer. Raises TrackingError as
+    :func:`track` does.
     """
     iterator = iter(frames)
-    buffered, start, blobs, skipped = _first_good(iterator, config)
+    buffered, start, blobs, skipped = _first_good(iterator, config, shown)
     first = buffered[start]
     initial = _labelled(first, blobs, config)
-    yield skipped + start, initial.centres, np.ones(N_MARKERS)
+    _warn_of_missing(initial, skipped + start)
+    yield (skipped + start, np.where(initial.found[:, None], initial.centres, np.nan),
+           initial.found * 1.0)
     tracker = _Tracker(first.shape, initial, config)
     for index, frame in enumerate(itertools.chain(buffered[start + 1:], iterator),
                                   skipped + start + 1):
         if frame.shape != first.shape:
             raise TrackingError(f"frame {index} is {frame.shape}, the first {first.shape}")
         yield index, *tracker.step(frame)
+
+
+def _warn_of_missing(start: "_Start", index: int) -> None:
+    """A warning naming the markers not ``found`` in the labelled frame ``index``, if any."""
+    if not start.found.all():
+        log.warning("labelled at frame %d with %s not in view (taken as hidden by the lips; "
+                    "an outer marker hidden throughout would have its inner partner in its "
+                    "place); lost until they show", index,
+                    ", ".join(np.array(MARKER_NAMES)[~start.found]))
 
 
 class _Start(NamedTuple):
@@ -1649,6 +1657,18 @@ def prepare_kernels() -> None:
         notice.cancel()
 
 
+def shown_instead(error: TrackingError, path) -> int:
+    """How many markers to label a video from when read again (``shown``: 12-15, with a
+    warning) after ``error`` said no frame of it showed all 16 but one showed that many;
+    else ``error`` is raised again."""
+    if not N_MARKERS - 4 <= error.most < N_MARKERS:
+        raise error
+    log.warning("%s: no frame shows all 16 markers (at most %d); reading it again to label "
+                "them from a frame with %d, the outer 8 among them", path, error.most,
+                error.most)
+    return error.most
+
+
 def track_video(path, config: TrackConfig = DEFAULTS, *, progress: bool = False) -> Tracks:
     """Track the markers of the video at ``path`` (InputError naming the file if it cannot)."""
     from lipanim import video
@@ -1665,12 +1685,7 @@ def track_video(path, config: TrackConfig = DEFAULTS, *, progress: bool = False)
         try:
             points, confidence = tracked(N_MARKERS, "tracking")
         except TrackingError as e:
-            if not N_MARKERS - 4 <= e.most < N_MARKERS:
-                raise
-            log.warning("%s: no frame shows all 16 markers (at most %d); reading it again to "
-                        "label them from a frame with %d, the outer 8 among them",
-                        path, e.most, e.most)
-            points, confidence = tracked(e.most, "tracking again")
+            points, confidence = tracked(shown_instead(e, path), "tracking again")
     except TrackingError as e:
         raise in_file(path, str(e)) from None
     return Tracks(video=str(path), fps=info.fps, image_size=(info.width, info.height),

@@ -248,6 +248,25 @@ def test_the_sender_says_in_one_line_what_stops_it(run, tmp_path):
     assert "port 70000" in _one_line_error(run("stream", "send", grey, "--port", 70000))
 
 
+def test_the_sender_reads_a_video_that_never_shows_all_16_again(run, tmp_path):
+    """As `lipanim track` does: a video file whose inner markers stay hidden is labelled
+    from the outer 8 and the others in view, read again (then it wants the receiver)."""
+    from .trackframes import mouth_motion, render
+
+    truth = mouth_motion(40, seed=1)
+    visible = np.ones(truth.shape[:2], dtype=bool)
+    visible[:, [9, 11]] = False
+    video = tmp_path / "curled.mp4"
+    with mp4_writer(video, fps=30, width=640, height=480) as writer:
+        for frame in render(truth, visible, noise=2.0):
+            writer.write(frame)
+    port = _free_port()  # nobody listens there
+    result = run("stream", "send", video, "--port", port, "--fast")
+    assert f"cannot connect to the receiver at 127.0.0.1:{port}" in _one_line_error(result)
+    assert "no frame shows all 16 markers (at most 14); reading it again" in result.stderr
+    assert "with inner_1, inner_3 not in view" in result.stderr
+
+
 def test_a_receiver_that_refuses_the_sender_stops_it_with_an_error(run, tmp_path):
     receiver, port = _start_receiver(tmp_path, "--out", "live.npz", "--token", "s3cret")
     try:

@@ -721,6 +721,10 @@ def test_inner_markers_hidden_throughout_are_tracked_from_a_partial_labelling(ca
         assert (confidence[~visible] == 0).all() and np.nanmax(error_px) < 0.3
     with pytest.raises(tr.TrackingError, match="at most 14"):  # live waits for all 16
         list(tr.track_live(iter(frames), config=cfg))
+    live = list(tr.track_live(iter(frames), config=cfg, shown=13))  # a file read again
+    assert live[0][0] == 1 and np.isnan(live[0][1][[8, 10, 12]]).all()
+    error_px = np.linalg.norm(np.stack([p for _, p, _ in live]) - truth[1:], axis=-1)
+    assert (np.isfinite(error_px) == visible[1:]).all() and np.nanmax(error_px) < 0.3
 
 
 def test_green_things_elsewhere_in_view_do_not_stop_the_labelling():
