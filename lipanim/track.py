@@ -190,9 +190,12 @@ def label_partial(centres: np.ndarray, radius: float) -> tuple | None:
     column at its outer pair's x (two there: the upper one on the upper lip). One alone in
     its column is on the lip on whose side of the line where the lips meet it lies (that
     line through the inner corners and the middles of full columns found; with none, the
-    middle of its outer pair); refused within ``radius`` px of it. Refused too where the
-    points with the missing ones put in their places do not label back the same
-    (:func:`label_markers`) or read as two lip contours (:func:`_plausible`)."""
+    middle of its outer pair); refused within ``radius`` px of it. Refused too where an
+    outer middle point lies deeper inside the hull than a Cupid's bow (0.06 of the width: an
+    inner one, the outer missing; on the samples' and stress sessions' truth 1 in 10 of
+    the real ones is deeper), or where the points with the missing ones put in their places
+    do not label back the same (:func:`label_markers`) or read as two lip contours
+    (:func:`_plausible`)."""
     centres = np.asarray(centres, dtype=np.float64)
     k = len(centres)
     if not N_MARKERS - 4 <= k < N_MARKERS or centres.shape != (k, 2):
@@ -369,7 +372,7 @@ class _Tracker:
         # image → the mouth's own axes (its corners level): the checks of which marker lies
         # above or left of which hold in those, for a camera rolled about its axis too
         self.level = _levelling(centres[0], centres[4])
-        self.history = deque([centres.ravel()] * bool(found.all()), maxlen=300)
+        self.history = deque([centres.ravel()] if found.all() else [], maxlen=300)
         self._model, self._model_age = None, 0
         self._split_skip = False  # the last try at labelling with merged pairs split failed
         self._pressed = {}  # pairs fitted too close to tell apart: frames left to skip them
