@@ -37,7 +37,7 @@ bench: $(STAMP) ## benchmarks: prints and writes bench/out/results.md
 stress: $(STAMP) ## tracking on 24 harder synthetic sessions (made once, ~30 min): bench/out/stress.md
 	$(BIN)/python bench/stress.py
 
-perturb: $(STAMP) ## tracking on clean and hard with their frames changed (~1 min): bench/out/perturb.md
+perturb: $(STAMP) ## tracking on clean and hard with their frames changed (~1.5 min): bench/out/perturb.md
 	$(BIN)/python bench/perturb.py
 
 regress: $(STAMP) ## every sample session through the pipeline, errors vs thresholds

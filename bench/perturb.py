@@ -3,10 +3,12 @@
 What the synthetic sessions never vary, done to clean and hard after decoding: H.264 again
 at a worse quality, exposure (gain, gamma), white balance, defocus, vignetting, scale,
 camera shake, repeated and dropped frames, the view panned until the mouth is half out of
-it, and the camera rolled about its axis. Where a change moves the image, the truth moves
-with it (and a marker panned out of the view is hidden). Each row is tracked and scored
-against that truth; the table goes to stdout and ``bench/out/perturb.md`` (~1 min on
-2 cores).
+it, the camera rolled about its axis, and stickers painted over with the skin round them
+in every frame (fallen off: such videos never show all 16, and are tracked again from the
+markers in view, as `lipanim track` does). Where a change moves the image, the truth moves
+with it (and a marker panned out of the view, or painted over, is hidden). Each row is
+tracked and scored against that truth; the table goes to stdout and
+``bench/out/perturb.md`` (~1.5 min on 2 cores).
 """
 
 import sys
@@ -22,6 +24,7 @@ sys.path.insert(0, str(ROOT))
 from lipanim import track as tr  # noqa: E402
 from lipanim import video  # noqa: E402
 from lipanim.evaluate import evaluate  # noqa: E402
+from lipanim.markers import MARKER_NAMES  # noqa: E402
 from lipanim.session import load_truth  # noqa: E402
 
 SESSIONS = ROOT / "data" / "sample_sessions"
@@ -29,7 +32,8 @@ OUT = ROOT / "bench" / "out"
 CHANGES = ["none", "crf:30", "crf:36", "gain:0.5", "gain:1.4", "gamma:0.6", "gamma:1.6",
            "warm:0.2", "cool:0.2", "defocus:1", "defocus:2", "vignette:0.6", "scale:0.5",
            "scale:2", "shake:3", "shake:8", "twice:10", "drop:7", "drop:2", "pan:200", "pan:300",
-           "roll:20", "roll:30", "roll:-30", "roll:40"]
+           "roll:20", "roll:30", "roll:-30", "roll:40", "paint:8+12", "paint:9+10",
+           "paint:13+14", "paint:0", "paint:2"]
 DESCRIBED = {
     "crf": "H.264 again at crf {}", "gain": "gain {} (clipped)", "gamma": "gamma {}",
     "warm": "red up, blue down by {}", "cool": "blue up, red down by {}",
@@ -38,6 +42,7 @@ DESCRIBED = {
     "twice": "every {}th frame twice", "drop": "every {}th frame dropped",
     "pan": "the view panned {} px left and back over 3 s",
     "roll": "the camera rolled {}° about its axis",
+    "paint": "stickers {} painted over",
 }
 
 
@@ -65,7 +70,7 @@ def _reencoded(frames, crf: int, fps: float):
 def changed(change: str, frames: list, points: np.ndarray, visible: np.ndarray, fps: float):
     """(frames, truth points (T, 16, 2) px, visible (T, 16)) after ``change`` ("kind:value")."""
     kind, _, arg = change.partition(":")
-    a = float(arg) if arg else 0.0
+    a = float(arg) if arg and kind != "paint" else 0.0
     h, w = frames[0].shape[:2]
     rng = np.random.default_rng(1)
     if kind == "none":
@@ -120,13 +125,40 @@ def changed(change: str, frames: list, points: np.ndarray, visible: np.ndarray, 
         m = cv2.getRotationMatrix2D(((w - 1) / 2, (h - 1) / 2), a, 1.0)
         out, moved = _affine(frames, points, m, (w, h))
         return out, moved, visible
+    if kind == "paint":
+        return _painted(frames, points, [int(j) for j in arg.split("+")]), points, \
+            visible & ~np.isin(np.arange(16), [int(j) for j in arg.split("+")])
     raise ValueError(f"unknown change {change!r}")
+
+
+def _painted(frames, points, markers):
+    """``frames`` with the stickers of ``markers`` covered, in each frame, by a disc of the
+    median colour of the ring round it (a sticker's reach: 0.55 of the first frame's
+    median nearest-marker distance, + 2 px)."""
+    first = points[0]
+    gaps = np.linalg.norm(first[:, None] - first[None], axis=-1)
+    np.fill_diagonal(gaps, np.inf)
+    radius = int(np.ceil(0.55 * np.median(gaps.min(axis=1)))) + 2
+    out = []
+    for frame, where in zip(frames, points, strict=True):
+        frame = frame.copy()
+        for j in markers:
+            centre = tuple(int(v) for v in np.round(where[j]))
+            disc = cv2.circle(np.zeros(frame.shape[:2], np.uint8), centre, radius, 1, -1) > 0
+            ring = (cv2.circle(np.zeros(frame.shape[:2], np.uint8), centre, radius + 3, 1, -1)
+                    > 0) & ~disc
+            frame[disc] = np.median(frame[ring], axis=0).astype(np.uint8)
+        out.append(frame)
+    return out
 
 
 def describe(change: str) -> str:
     kind, _, arg = change.partition(":")
     if change == "drop:2":
         return "every other frame dropped (15 fps)"
+    if kind == "paint":
+        names = ", ".join(MARKER_NAMES[int(j)] for j in arg.split("+"))
+        return DESCRIBED[kind].format(names)
     return "unchanged" if kind == "none" else DESCRIBED[kind].format(arg)
 
 
@@ -145,7 +177,10 @@ def main() -> list[str]:
             fr, points, visible = changed(change, frames, truth.points2d, truth.visible,
                                           truth.fps)
             try:
-                found, _ = tr.track(fr)
+                try:
+                    found, _ = tr.track(fr)
+                except tr.TrackingError as e:  # read again from fewer, as track_video does
+                    found, _ = tr.track(fr, fewest=tr.fewest_instead(e, f"{name} {change}"))
             except tr.TrackingError as e:
                 cells[change].append(f"error: {e}")
                 continue

@@ -381,7 +381,7 @@ def send(source: str, model, config: Config, *, host: str, port: int, camera_pat
     from lipanim import video
     from lipanim.files import write_atomic
     from lipanim.formats import Keys, keys_json, load_camera
-    from lipanim.track import TrackingError, shown_instead
+    from lipanim.track import TrackingError, fewest_instead
 
     check_port(port)
     frames, info, stamps = _open_source(source)
@@ -390,10 +390,10 @@ def send(source: str, model, config: Config, *, host: str, port: int, camera_pat
     sent: list[LiveKey] = []
     started = time.monotonic()
     with progress_bar(progress and info.frames > 300, info.frames, "streaming") as advance:
-        def live(frames, shown):
+        def live(frames, fewest):
             return _live_keys(counting(frames, advance), info.fps, model, config, camera,
                               (info.width, info.height), pace=realtime and stamps is None,
-                              stamps=stamps, shown=shown)
+                              stamps=stamps, fewest=fewest)
 
         keys = live(frames, N_MARKERS)
         try:
@@ -402,7 +402,7 @@ def send(source: str, model, config: Config, *, host: str, port: int, camera_pat
             except TrackingError as e:
                 if stamps is not None:  # a camera: it cannot be read again
                     raise
-                keys = live(video.read_frames(source), shown_instead(e, source))
+                keys = live(video.read_frames(source), fewest_instead(e, source))
                 first = next(keys)
             with _connected(host, port) as transmit:
                 transmit(protocol.hello_message(config.animate.key_rate, token or None), 0)
@@ -429,9 +429,9 @@ def send(source: str, model, config: Config, *, host: str, port: int, camera_pat
 
 
 def _live_keys(frames, fps: float, model, config: Config, camera, size, *, pace: bool,
-               stamps: list | None = None, shown: int = N_MARKERS):
-    """The sender's stages, a frame at a time: track (labelled from ``shown`` markers:
-    :func:`track.track_live`), calibrate, lift, sample keys. Yields LiveKey. Frame i is at
+               stamps: list | None = None, fewest: int = N_MARKERS):
+    """The sender's stages, a frame at a time: track (labelled from ``fewest`` markers or
+    more: :func:`track.track_live`), calibrate, lift, sample keys. Yields LiveKey. Frame i is at
     i / ``fps`` s, or, from a camera, at ``stamps[i]`` (s since its first frame was read: a
     camera drops frames when the reader falls behind). ``pace``: no faster than ``fps`` (a
     file played as a camera would be)."""
@@ -440,7 +440,7 @@ def _live_keys(frames, fps: float, model, config: Config, camera, size, *, pace:
 
     cfg = config.animate
     prepare_kernels()
-    tracked = track_live(frames, config=config.track, shown=shown)
+    tracked = track_live(frames, config=config.track, fewest=fewest)
     pose, tracked = _calibrated(tracked, model.rest_markers, camera, size, cfg.fov_deg)
     if cfg.depth == "prior":
         basis, spread = animate.lip_motion_model(model.rest_markers)

@@ -1374,7 +1374,7 @@ def _still(blobs: Blobs, before: Blobs) -> bool:
     return bool((d.min(axis=1) < STILL_RADII * radius).all())
 
 
-def _first_good(frames, cfg: TrackConfig, shown: int = N_MARKERS):
+def _first_good(frames, cfg: TrackConfig, fewest: int = N_MARKERS):
     """Scan up to cfg.start_frames frames for one with exactly 16 blobs, none of them
     twice the usual size (two stickers touching) — slivers under 15 % of it and strays far
     from the rest ignored — and the mouth still (:func:`_still`, every sticker within a
@@ -1396,29 +1396,35 @@ def _first_good(frames, cfg: TrackConfig, shown: int = N_MARKERS):
     long rest with some of them hidden), keeping the ``cfg.start_frames`` frames before it
     to track backwards; the ones before those are ``skipped``.
 
-    With ``shown`` under 16, the good frame shows that many markers apart, read by
-    :func:`label_partial` (no pairs split).
+    With ``fewest`` under 16, the good frame shows from that many to 15 markers apart, read
+    by :func:`label_partial` (no pairs split): in the first ``cfg.start_frames``, the still
+    one that shows the most (the first of those).
 
     Returns (buffered frames, index of the good frame in them, its blobs, skipped); raises
     TrackingError (with a hint and the most blobs a frame showed) when there is none in the
     whole video.
     """
     frames = iter(frames)
-    buffered, scanned, moving = [], [], None
+    whole = fewest == N_MARKERS
+    buffered, scanned, moving, best = [], [], None, None
     for frame in frames:
         _check_frame(frame)
         buffered.append(frame)
         blobs = _without_strays(detect_blobs_whole(frame, cfg))
-        clean = clean_blobs(blobs, shown)
+        clean = _clean_of(blobs, fewest)
         if clean is not None and _labels_plausibly(clean):
             if scanned and _still(clean, scanned[-1]):
-                return buffered, len(buffered) - 1, clean, 0
+                if whole:
+                    return buffered, len(buffered) - 1, clean, 0
+                if best is None or len(clean.areas) > len(best[1].areas):
+                    best = len(buffered) - 1, clean
             if moving is None:
                 moving = len(buffered) - 1, clean
         scanned.append(blobs)
         if len(buffered) >= cfg.start_frames:
             break
-    whole = shown == N_MARKERS
+    if best is not None:
+        return buffered, *best, 0
     if moving is not None:  # none still with 16 apart: one still with merged pairs split
         for index in range(1, len(buffered) * whole):
             split = _split_merged_pairs(buffered[index], scanned[index], cfg)
@@ -1439,7 +1445,7 @@ def _first_good(frames, cfg: TrackConfig, shown: int = N_MARKERS):
         _check_frame(frame)
         blobs = _without_strays(detect_blobs_whole(frame, cfg))
         counts.append(len(_without_slivers(blobs).areas))
-        found = clean_blobs(blobs, shown)
+        found = _clean_of(blobs, fewest)
         skipped += len(window) == window.maxlen
         before = window[-1][1]
         window.append((frame, blobs))
@@ -1450,11 +1456,11 @@ def _first_good(frames, cfg: TrackConfig, shown: int = N_MARKERS):
     if most == 0:
         message = (f"found 0 {colour} blobs {where}; check track.marker_colour (and "
                    "track.hue_tolerance, track.min_saturation, track.min_area)")
-    elif shown < N_MARKERS:
+    elif not whole:
         message = (f"found at most {most} {colour} blobs {where}, and no still frame with "
-                   f"{shown} apart that read as the 8 outer markers and some inner ones; need "
-                   "all 16 in view in one frame, or the outer 8 and 4 or more inner, to label "
-                   "them; check track.min_area or track.min_saturation")
+                   f"{fewest} to 15 apart that read as the 8 outer markers and some inner ones; "
+                   "need all 16 in view in one frame, or the outer 8 and 4 or more inner, to "
+                   "label them; check track.min_area or track.min_saturation")
     elif most < N_MARKERS:
         message = (f"found at most {most} {colour} blobs {where}, need all 16 markers in view "
                    "in one frame to label them; check track.min_area or track.min_saturation")
@@ -1467,6 +1473,15 @@ def _first_good(frames, cfg: TrackConfig, shown: int = N_MARKERS):
     raise TrackingError(message, most)
 
 
+def _clean_of(blobs: Blobs, fewest: int) -> Blobs | None:
+    """:func:`clean_blobs` of 16, or with ``fewest`` under 16 of as many (that many to 15)
+    as ``blobs`` hold besides slivers."""
+    if fewest == N_MARKERS:
+        return clean_blobs(blobs)
+    count = len(_without_slivers(blobs).areas)
+    return clean_blobs(blobs, count) if fewest <= count < N_MARKERS else None
+
+
 def _check_frame(frame: np.ndarray) -> None:
     if frame.ndim != 3 or frame.shape[2] != 3 or frame.dtype != np.uint8:
         raise TrackingError(f"frames must be (H, W, 3) uint8 RGB, got {frame.shape} "
@@ -1475,20 +1490,21 @@ def _check_frame(frame: np.ndarray) -> None:
 
 def track(
     frames: Iterable[np.ndarray], *, config: TrackConfig = DEFAULTS,
-    on_frame: Callable[[], None] | None = None, shown: int = N_MARKERS,
+    on_frame: Callable[[], None] | None = None, fewest: int = N_MARKERS,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Track the 16 markers through ``frames`` (iterable of (H, W, 3) uint8 RGB).
 
     Returns points (T, 16, 2) float64 px (NaN where lost) and confidence (T, 16) in [0, 1].
     ``on_frame`` is called once per frame read (progress). Raises TrackingError when there
-    are no frames or none shows the 16 markers to label them (``shown`` 12-15: that many,
-    the outer 8 among them; the others are lost until they show). Frames more than
-    ``config.start_frames`` before the first that does are reported lost (a warning says so).
+    are no frames or none shows the 16 markers to label them (``fewest`` 12-15: none shows
+    from that many to 15, the outer 8 among them; the others are lost until they show).
+    Frames more than ``config.start_frames`` before the first that does are reported lost (a
+    warning says so).
     """
     cfg = config
     iterator = iter(frames)
     counted = counting(iterator, on_frame)
-    buffered, start, blobs, skipped = _first_good(counted, cfg, shown)
+    buffered, start, blobs, skipped = _first_good(counted, cfg, fewest)
     if skipped:
         log.warning("no frame before frame %d showed the markers to label them; frames 0 "
                     "to %d (more than track.start_frames = %d before it) are reported lost",
@@ -1519,19 +1535,19 @@ def track(
 
 
 def track_live(
-    frames: Iterable[np.ndarray], *, config: TrackConfig = DEFAULTS, shown: int = N_MARKERS,
+    frames: Iterable[np.ndarray], *, config: TrackConfig = DEFAULTS, fewest: int = N_MARKERS,
 ) -> Iterator[tuple[int, np.ndarray, np.ndarray]]:
     """Track forward only, a frame at a time as ``frames`` arrive (a camera, `stream send`).
 
     Yields (frame index, points (16, 2) float64 px NaN where lost, confidence (16,)) from
     the first good frame on (it waits for one, as :func:`track` does; the frames before it
-    are dropped, being past). ``shown`` as in :func:`track`: a camera cannot be read again,
+    are dropped, being past). ``fewest`` as in :func:`track`: a camera cannot be read again,
     and markers hidden for a moment as it starts would be taken for hidden throughout, so
     only a video file read again is labelled from fewer. Raises TrackingError as
     :func:`track` does.
     """
     iterator = iter(frames)
-    buffered, start, blobs, skipped = _first_good(iterator, config, shown)
+    buffered, start, blobs, skipped = _first_good(iterator, config, fewest)
     first = buffered[start]
     initial = _labelled(first, blobs, config)
     _warn_of_missing(initial, skipped + start)
@@ -1660,16 +1676,16 @@ def prepare_kernels() -> None:
         notice.cancel()
 
 
-def shown_instead(error: TrackingError, path) -> int:
-    """How many markers to label a video from when read again (``shown``: 12-15, with a
-    warning) after ``error`` said no frame of it showed all 16 but one showed that many;
-    else ``error`` is raised again."""
+def fewest_instead(error: TrackingError, path) -> int:
+    """The fewest markers (12, with a warning) to label a video from, read again, after
+    ``error`` said no frame of it showed all 16 but one showed 12-15; else ``error`` is
+    raised again."""
     if not N_MARKERS - 4 <= error.most < N_MARKERS:
         raise error
     log.warning("%s: no frame shows all 16 markers (at most %d); reading it again to label "
-                "them from a frame with %d, the outer 8 among them", path, error.most,
+                "them from the frame with the most, the outer 8 among them", path,
                 error.most)
-    return error.most
+    return N_MARKERS - 4
 
 
 def track_video(path, config: TrackConfig = DEFAULTS, *, progress: bool = False) -> Tracks:
@@ -1679,16 +1695,16 @@ def track_video(path, config: TrackConfig = DEFAULTS, *, progress: bool = False)
     info = video.probe(path)
     prepare_kernels()
 
-    def tracked(shown: int, what: str):
+    def tracked(fewest: int, what: str):
         with progress_bar(progress and info.frames > 300, info.frames, what) as advance:
             return track(video.read_frames(path), config=config, on_frame=advance,
-                         shown=shown)
+                         fewest=fewest)
 
     try:
         try:
             points, confidence = tracked(N_MARKERS, "tracking")
         except TrackingError as e:
-            points, confidence = tracked(shown_instead(e, path), "tracking again")
+            points, confidence = tracked(fewest_instead(e, path), "tracking again")
     except TrackingError as e:
         raise in_file(path, str(e)) from None
     return Tracks(video=str(path), fps=info.fps, image_size=(info.width, info.height),

@@ -700,8 +700,9 @@ def test_label_partial_reads_the_outer_contour_and_the_inner_markers_in_view():
 def test_inner_markers_hidden_throughout_are_tracked_from_a_partial_labelling(caplog):
     """Lips curled in may hide inner markers in every frame (the other face in extreme
     speech: never more than 14 of 16, an error before). The first pass fails saying the
-    most it saw; labelled from a frame with that many (``shown``), the others lost until
-    they show, then found with their identities."""
+    most it saw; read again, it is labelled from the still frame with the most of 12-15 in
+    the first track.start_frames (``fewest``: 12), the others lost until they show, then
+    found with their identities (tracked backwards or forwards)."""
     truth = mouth_motion(60, seed=1)
     visible = np.ones(truth.shape[:2], dtype=bool)
     visible[:, [8, 12]] = False  # the inner corners, throughout
@@ -711,17 +712,19 @@ def test_inner_markers_hidden_throughout_are_tracked_from_a_partial_labelling(ca
     with pytest.raises(tr.TrackingError) as error:
         tr.track(frames, config=cfg)
     assert error.value.most == 14
-    for shown, labelled in ((13, 1), (14, 31)):
+    for start_frames, labelled in ((150, 31), (10, 1)):  # 14 from frame 30 (31 still)
         caplog.clear()
         with caplog.at_level("WARNING", logger="lipanim"):
-            points, confidence = tr.track(frames, config=cfg, shown=shown)
-        assert f"labelled at frame {labelled} with inner_0" in caplog.text
+            points, confidence = tr.track(frames, config=TrackConfig(start_frames=start_frames),
+                                          fewest=12)
+        missing = "inner_0, inner_4" if labelled == 31 else "inner_0, inner_2, inner_4"
+        assert f"labelled at frame {labelled} with {missing} not in view" in caplog.text
         error_px = np.linalg.norm(points - truth, axis=-1)
         assert (np.isfinite(error_px) == visible).all()  # inner_2 found from frame 30 on
         assert (confidence[~visible] == 0).all() and np.nanmax(error_px) < 0.3
     with pytest.raises(tr.TrackingError, match="at most 14"):  # live waits for all 16
         list(tr.track_live(iter(frames), config=cfg))
-    live = list(tr.track_live(iter(frames), config=cfg, shown=13))  # a file read again
+    live = list(tr.track_live(iter(frames), config=TrackConfig(start_frames=10), fewest=12))
     assert live[0][0] == 1 and np.isnan(live[0][1][[8, 10, 12]]).all()
     error_px = np.linalg.norm(np.stack([p for _, p, _ in live]) - truth[1:], axis=-1)
     assert (np.isfinite(error_px) == visible[1:]).all() and np.nanmax(error_px) < 0.3
@@ -983,8 +986,8 @@ def test_track_rejects_bad_videos(run, scene, tmp_path):
     assert "found at most 11 green blobs" in _bad(
         run, tmp_path, _write_video(tmp_path / "few.mp4", render(truth[:3], few)))
     with pytest.raises(tr.TrackingError, match="at most 11 green blobs in the first 3 frames, "
-                       "and no still frame with 12 apart that read as the 8 outer markers"):
-        tr.track(render(truth[:3], few), config=TrackConfig(), shown=12)
+                       "and no still frame with 12 to 15 apart that read as the 8 outer"):
+        tr.track(render(truth[:3], few), config=TrackConfig(), fewest=12)
     config = tmp_path / "blue.yaml"
     config.write_text("track:\n  marker_colour: blue\n")
     good = _write_video(tmp_path / "good.mp4", render(truth[:3], visible[:3]))
