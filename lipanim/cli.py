@@ -126,7 +126,13 @@ def interp_command(config, keys_path, out_path, fps, blend_n, mode, velocity, de
 @click.option("-o", "--out", "out_path", required=True, type=click.Path(dir_okay=False),
               help="Output tracks.json (SPEC §6).")
 def track_command(config, video_path, out_path):
-    """Track the 16 lip markers in a video (tracks.json: 2D points, null where lost)."""
+    """Track the 16 lip markers in a video (tracks.json: 2D points, null where lost).
+
+    Identities come from the first still frame showing all 16 (searched over
+    track.start_frames, then on through the video). A video that never shows all 16 is
+    read again and labelled from the frame with the most, the outer 8 among them; the
+    others are null until they show.
+    """
     from lipanim.formats import tracks_json
     from lipanim.track import summary_text, track_video
 
