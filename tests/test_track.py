@@ -695,6 +695,9 @@ def test_label_partial_reads_the_outer_contour_and_the_inner_markers_in_view():
     assert tr.label_partial(points[shown], 6.0) is None
     with pytest.raises(ValueError, match="12..15"):
         tr.label_partial(truth[0][:11], 6.0)
+    read = [tr.label_partial(rng.uniform(0, 100, (k, 2)), 4.0) is not None  # stray points:
+            for k in rng.integers(12, 16, 2000)]  # never an exception, rarely lips
+    assert np.mean(read) < 0.05
 
 
 def test_inner_markers_hidden_throughout_are_tracked_from_a_partial_labelling(caplog):
