@@ -132,22 +132,30 @@ def changed(change: str, frames: list, points: np.ndarray, visible: np.ndarray, 
 
 
 def _painted(frames, points, markers):
-    """``frames`` with the stickers of ``markers`` covered, in each frame, by a disc of the
-    median colour of the ring round it (a sticker's reach: 0.55 of the first frame's
-    median nearest-marker distance, + 2 px)."""
+    """``frames`` with the stickers of ``markers`` covered, in each frame, by the median
+    colour of the ring round them: a disc of a sticker's reach (0.55 of the first frame's
+    median nearest-marker distance, + 2 px), less the pixels nearer another marker (a
+    neighbour's sticker that touches stays)."""
     first = points[0]
     gaps = np.linalg.norm(first[:, None] - first[None], axis=-1)
     np.fill_diagonal(gaps, np.inf)
     radius = int(np.ceil(0.55 * np.median(gaps.min(axis=1)))) + 2
+    h, w = frames[0].shape[:2]
+    yy, xx = np.mgrid[:h, :w]
     out = []
     for frame, where in zip(frames, points, strict=True):
         frame = frame.copy()
         for j in markers:
-            centre = tuple(int(v) for v in np.round(where[j]))
-            disc = cv2.circle(np.zeros(frame.shape[:2], np.uint8), centre, radius, 1, -1) > 0
-            ring = (cv2.circle(np.zeros(frame.shape[:2], np.uint8), centre, radius + 3, 1, -1)
-                    > 0) & ~disc
-            frame[disc] = np.median(frame[ring], axis=0).astype(np.uint8)
+            x0, y0 = np.maximum(np.floor(where[j]).astype(int) - radius - 4, 0)
+            box = np.s_[y0:y0 + 2 * radius + 9, x0:x0 + 2 * radius + 9]
+            d2 = ((xx[box][..., None] - where[:, 0]) ** 2 + (yy[box][..., None] - where[:, 1]) ** 2)
+            mine = d2[..., j]
+            nearest = d2.argmin(axis=-1) == j
+            disc = (mine <= radius ** 2) & nearest
+            ring = (mine > radius ** 2) & (mine <= (radius + 3) ** 2) & nearest
+            patch = frame[box]
+            if ring.any():
+                patch[disc] = np.median(patch[ring], axis=0).astype(np.uint8)
         out.append(frame)
     return out
 

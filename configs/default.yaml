@@ -83,6 +83,7 @@ synth:  # Synthetic helmet-camera sessions with ground truth (`lipanim synth`, S
   roll_deg: 0.0  # camera turned about its viewing axis (degrees; +: the image turns clockwise)
   marker_color: '#10e030'  # colour of the marker stickers (sRGB hex)
   marker_radius: 0.0015  # radius of the round marker stickers (m)
+  missing: ''  # markers left without a sticker (fallen off), comma-separated names: inner_0, …
   skin: '#deab8f'  # colour of the face (sRGB hex)
   background: '#202024'  # background colour (sRGB hex)
   light: 3.0  # key light intensity (from above the camera)

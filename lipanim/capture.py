@@ -25,7 +25,7 @@ import numpy as np
 from lipanim import synth
 from lipanim.config import SynthConfig
 from lipanim.errors import InputError
-from lipanim.markers import N_MARKERS, OUTER
+from lipanim.markers import MARKER_NAMES, N_MARKERS, OUTER
 from lipanim.progress import progress as progress_bar
 
 DISC_SEGMENTS = 24
@@ -40,6 +40,16 @@ MIN_FACING = 0.1
 
 
 # --- settings ---------------------------------------------------------------------------------
+
+
+def missing_markers(cfg: SynthConfig) -> np.ndarray:
+    """(16,) bool: the markers that ``cfg.missing`` leaves without a sticker (InputError
+    naming one that is not a marker)."""
+    names = [name.strip() for name in cfg.missing.split(",") if name.strip()]
+    unknown = [name for name in names if name not in MARKER_NAMES]
+    if unknown:
+        raise InputError(f"synth.missing: {unknown[0]!r} is not a marker (outer_0 … inner_7)")
+    return np.isin(MARKER_NAMES, names)
 
 
 def check_settings(cfg: SynthConfig) -> None:
@@ -62,6 +72,7 @@ def check_settings(cfg: SynthConfig) -> None:
                          f"image), got {cfg.roll_deg:g}")
     if cfg.crf > 51:
         raise InputError(f"synth.crf must be 0 … 51, got {cfg.crf}")
+    missing_markers(cfg)
     if cfg.blur_samples % 2 == 0:
         raise InputError(f"synth.blur_samples must be odd (the middle one is at the frame's "
                          f"time), got {cfg.blur_samples}")
@@ -431,8 +442,11 @@ def capture(model, rig, cfg: SynthConfig, motion_at=None) -> Iterator[Frame]:
         background=render.parse_color(cfg.background), msaa=cfg.msaa, light=cfg.light,
         ambient=cfg.ambient, znear=znear, zfar=max(2.0, 20 * cfg.distance),
     ) as renderer:
+        missing = missing_markers(cfg)
+        faces = decals.faces()
+        faces = faces[~missing[faces[:, 0] // decals.per_sticker]]  # those left on
         stickers = renderer.add_mesh(
-            decals.faces(), decals.vertices(model.vertices, camera.centre),
+            faces, decals.vertices(model.vertices, camera.centre),
             color=render.parse_color(cfg.marker_color), emissive=0.45, double_sided=False)
         occluders = {}
         for kind, (vertices, mesh_faces) in occluder_meshes().items():
@@ -466,7 +480,7 @@ def capture(model, rig, cfg: SynthConfig, motion_at=None) -> Iterator[Frame]:
                 t=float(t), image=finish_image(total / steps, gain=gains[i], noise_sigma=noise,
                                                rng=rng),
                 points3d=points3d, points2d=camera.project(points3d), coverage=shown,
-                visible=(shown >= 0.5) & seen)
+                visible=(shown >= 0.5) & seen & ~missing)
 
 
 # --- the session folder (I/O) -----------------------------------------------------------------

@@ -210,6 +210,8 @@ class SynthConfig:
         0.0, "camera turned about its viewing axis (degrees; +: the image turns clockwise)")
     marker_color: str = _setting("#10e030", "colour of the marker stickers (sRGB hex)")
     marker_radius: float = _setting(0.0015, "radius of the round marker stickers (m)", above=0)
+    missing: str = _setting(
+        "", "markers left without a sticker (fallen off), comma-separated names: inner_0, …")
     skin: str = _setting("#deab8f", "colour of the face (sRGB hex)")
     background: str = _setting("#202024", "background colour (sRGB hex)")
     light: float = _setting(3.0, "key light intensity (from above the camera)", above=0)

@@ -142,6 +142,21 @@ def test_hidden_markers_do_not_show(template_model):
     assert hidden >= 10  # the occluder hid markers
 
 
+def test_missing_stickers_are_left_off_and_hidden_in_the_truth(template_model):
+    """synth.missing: those markers' stickers are not drawn (fallen off) and the truth says
+    they are hidden; the others are drawn as before."""
+    model, rig = template_model
+    settings = dict(duration=0.3, fps=10, width=320, height=240)
+    _, whole = _frames(model, rig, **settings)
+    _, frames = _frames(model, rig, missing="inner_0, outer_4", **settings)
+    for full, less in zip(whole, frames, strict=True):
+        assert not less.visible[[8, 4]].any()
+        assert (less.visible == full.visible & ~np.isin(np.arange(16), [8, 4])).all()
+        assert len(_green_blobs(less.image)[1]) < len(_green_blobs(full.image)[1])
+    with pytest.raises(InputError, match="synth.missing: 'inner_9' is not a marker"):
+        capture.check_settings(dataclasses.replace(SynthConfig(), missing="inner_9"))
+
+
 # --- the session folder -----------------------------------------------------------------------
 
 

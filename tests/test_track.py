@@ -68,13 +68,17 @@ def test_a_marker_coming_back_alone_in_its_column_waits_for_its_partner():
     seen[[7, 15, 2]] = False  # lost: outer_7 and inner_7 (one column), outer_2
     found = np.ones(16, dtype=bool)
     found[15] = False  # now inner_7 is still lost, outer_7 and outer_2 are back
-    alone = tr._alone_in_its_column(found, seen)
+    alone = tr._alone_in_its_column(found, seen, np.zeros(16, dtype=bool))
     assert list(np.flatnonzero(alone)) == [7]  # outer_2's partner inner_2 was there all along
     found[15] = True  # both of a column come back together: fine
-    assert not tr._alone_in_its_column(found, seen).any()
+    assert not tr._alone_in_its_column(found, seen, np.zeros(16, dtype=bool)).any()
     found[14] = False  # inner_6 lost now, outer_6 there all along: outer_6 is not coming back
     seen[6] = False  # ... but had it just come back, it would wait
-    assert list(np.flatnonzero(tr._alone_in_its_column(found, seen))) == [6]
+    none_absent = np.zeros(16, dtype=bool)
+    assert list(np.flatnonzero(tr._alone_in_its_column(found, seen, none_absent))) == [6]
+    absent = none_absent.copy()
+    absent[14] = True  # inner_6 not seen since the labelled frame: outer_6 comes back alone
+    assert not tr._alone_in_its_column(found, seen, absent).any()
 
 
 def test_the_upper_lips_outer_markers_come_back_alone_held_by_their_row():
