@@ -1430,17 +1430,20 @@ def _first_good(frames, cfg: TrackConfig, fewest: int = N_MARKERS):
             break
     if best is not None:
         return buffered, *best, 0
-    if moving is not None:  # none still with 16 apart: one still with merged pairs split
-        for index in range(1, len(buffered) * whole):
+    if moving is not None and whole:  # none still with 16 apart: still, merged pairs split
+        for index in range(1, len(buffered)):
             split = _split_merged_pairs(buffered[index], scanned[index], cfg)
             if (split is not None and _labels_plausibly(split)
                     and _still(split, scanned[index - 1])):
                 return buffered, index, split, 0
+    if moving is not None:
         return buffered, *moving, 0
     if not buffered:
         raise TrackingError("the video has no frames")
     for index, (frame, blobs) in enumerate(zip(buffered, scanned, strict=True)):
-        split = _split_merged_pairs(frame, blobs, cfg) if whole else None  # two touch always
+        if not whole:
+            break
+        split = _split_merged_pairs(frame, blobs, cfg)  # two touch in every frame
         if split is not None and _labels_plausibly(split):
             return buffered, index, split, 0
     counts = [len(_without_slivers(blobs).areas) for blobs in scanned]
