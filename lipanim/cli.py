@@ -130,8 +130,9 @@ def track_command(config, video_path, out_path):
 
     Identities come from the first still frame showing all 16 (searched over
     track.start_frames, then on through the video). A video that never shows all 16 is
-    read again and labelled from the frame with the most, the outer 8 among them; the
-    others are null until they show.
+    read again and labelled from the still frame with the most, the outer 8 among them
+    (an outer corner missing throughout has its inner partner taken for it; any other
+    outer marker missing is an error); the others are null until they show.
     """
     from lipanim.formats import tracks_json
     from lipanim.track import summary_text, track_video

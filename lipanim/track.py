@@ -121,6 +121,10 @@ ROW_HOLD = (2.0, 0.15)  # an outer upper marker's offset from a tracked neighbou
 LEVEL_DEG = 1.0  # corners level within this (degrees): the image's axes are the mouth's
 PRESSED_SKIP = 30  # frames a lost pair fitted too close to tell apart is left unfitted
 PRESSED_AREA = 0.7  # inner pairs pressed together: each showing this × its usual area
+# the outer contour in a partial view, × the mouth's width: a Cupid's bow puts the upper
+# middle marker up to OUTER_DENT inside the line through its neighbours; the others between
+# a corner and a middle lie beyond it by OUTER_BULGE at least (upper lip, lower lip)
+OUTER_DENT, OUTER_BULGE = 0.06, (0.04, 0.015)
 BACKWARD_AFTER = 60  # frames tracked forward before the ones before the first good frame
 DEFAULTS = TrackConfig()
 log = logging.getLogger("lipanim")
@@ -191,11 +195,15 @@ def label_partial(centres: np.ndarray, radius: float) -> tuple | None:
     its column is on the lip on whose side of the line where the lips meet it lies (that
     line through the inner corners and the middles of full columns found; with none, the
     middle of its outer pair); refused within ``radius`` px of it. Refused too where an
-    outer middle point lies deeper inside the hull than a Cupid's bow (0.06 of the width: an
-    inner one, the outer missing; on the samples' and stress sessions' truth 1 in 10 of
-    the real ones is deeper), or where the points with the missing ones put in their places
-    do not label back the same (:func:`label_markers`) or read as two lip contours
-    (:func:`_plausible`)."""
+    outer point lies inside the line through its neighbours on the contour: an inner one,
+    the outer one missing. The upper middle may lie :data:`OUTER_DENT` of the mouth's width
+    inside (a Cupid's bow; on the samples', stress and held-out sessions' truth 1 in 10 of
+    the real ones is deeper, up to 0.16); the others between a corner and a middle must lie
+    :data:`OUTER_BULGE` beyond it (the truth: 0.068 at least on the upper lip, 0.027 on the
+    lower). With one outer marker other than a corner dropped from that truth, 0-0.5 % of
+    the frames are labelled (wrongly; 2-63 % before this rule). Refused as well where the
+    points with the missing ones put in their places do not label back the same
+    (:func:`label_markers`) or read as two lip contours (:func:`_plausible`)."""
     centres = np.asarray(centres, dtype=np.float64)
     k = len(centres)
     if not N_MARKERS - 4 <= k < N_MARKERS or centres.shape != (k, 2):
@@ -206,13 +214,11 @@ def label_partial(centres: np.ndarray, radius: float) -> tuple | None:
     o = points[outer]  # (8, 2) the outer contour in SPEC order
     width = o[4, 0] - o[0, 0]
     columns = ((1, 7), (2, 6), (3, 5))  # on a contour: upper and lower of each, left to right
-    hull = cv2.convexHull(points.astype(np.float32), returnPoints=False).ravel()
-    for middle, side in ((2, 1.0), (6, -1.0)):  # inside the hull: a Cupid's bow, not deeper
-        if outer[middle] not in hull:
-            ends = o[sorted([middle - 1, middle + 1], key=lambda j: o[j, 0])]
-            line = np.interp(o[middle, 0], ends[:, 0], ends[:, 1])
-            if side * (o[middle, 1] - line) > 0.06 * width:
-                return None  # an inner marker, the outer one missing
+    for j in (1, 2, 3, 5, 6, 7):  # each beyond the line through its contour neighbours
+        ends = o[sorted([j - 1, (j + 1) % N_PER_CONTOUR], key=lambda i: o[i, 0])]
+        inside = (1.0 if j < 4 else -1.0) * (o[j, 1] - np.interp(o[j, 0], *ends.T))
+        if inside > (OUTER_DENT if j in (2, 6) else -OUTER_BULGE[j > 4]) * width:
+            return None  # an inner marker, the outer one missing
     # places: the two corners, then each column twice; x where each is expected
     place_x = np.r_[o[0, 0] + 0.1 * width, o[4, 0] - 0.1 * width,
                     np.repeat([0.5 * (o[u, 0] + o[lo, 0]) for u, lo in columns], 2)]
@@ -1685,15 +1691,20 @@ def prepare_kernels() -> None:
 
 
 def fewest_instead(error: TrackingError, path) -> int:
-    """The fewest markers (12, with a warning) to label a video from, read again, after
-    ``error`` said no frame of it showed all 16 but one showed 12-15; else ``error`` is
-    raised again."""
+    """The fewest markers to label a video from, read again, after ``error`` said no frame
+    of it showed all 16 but one showed 12-15: one fewer than the most any frame showed, 12
+    at least (with a warning); else ``error`` is raised again. The markers missing from the
+    fullest views are those hidden throughout; a view with more missing has others hidden
+    for a moment, by an occluder perhaps, and those may be outer ones (hard with outer_5
+    painted over, labelled from 12: the outer lower row behind a microphone, the inner row
+    taken for it, 3 identity swaps)."""
     if not N_MARKERS - 4 <= error.most < N_MARKERS:
         raise error
+    fewest = max(N_MARKERS - 4, error.most - 1)
     log.warning("%s: no frame shows all 16 markers (at most %d); reading it again to label "
-                "them from the frame with the most, the outer 8 among them", path,
-                error.most)
-    return N_MARKERS - 4
+                "them from a still frame with %d or more, the outer 8 among them", path,
+                error.most, fewest)
+    return fewest
 
 
 def track_video(path, config: TrackConfig = DEFAULTS, *, progress: bool = False) -> Tracks:

@@ -677,8 +677,9 @@ def test_label_partial_reads_the_outer_contour_and_the_inner_markers_in_view():
     """12-15 points, the outer 8 among them: the inner ones in view get their places, the
     others -1 and a place where they would be; refused where a lone inner point lies on
     the line where the lips meet, or where an outer one is missing, its inner partner
-    inside a Cupid's bow deeper than any (on the 3 samples' and 24 stress sessions' truth:
-    with 1-4 inner markers dropped at random, 1 of 6,324 frames labelled wrongly)."""
+    inside the line through the outer neighbours (on the 3 samples' and 24 stress
+    sessions' truth: with 1-4 inner markers dropped at random, none of 6,324 frames
+    labelled wrongly; with one outer other than a corner, 0-0.5 %)."""
     truth = mouth_motion(40, seed=2)
     rng = np.random.default_rng(0)
     for points in truth:
@@ -691,6 +692,9 @@ def test_label_partial_reads_the_outer_contour_and_the_inner_markers_in_view():
             assert (order == expected).all()
             assert np.abs(places[shown] - points[shown]).max() < 1e-9
             assert (tr.label_markers(places) == np.arange(16)).all()  # in their places
+    for outer in (1, 3, 5, 7):  # an outer one missing: its inner partner would take its place
+        shown = np.setdiff1d(np.arange(16), [outer])
+        assert all(tr.label_partial(points[shown], 6.0) is None for points in truth)
     points = truth[0].copy()
     shown = np.setdiff1d(np.arange(16), [15])
     assert tr.label_partial(points[shown], 6.0) is not None
@@ -999,6 +1003,19 @@ def test_track_rejects_bad_videos(run, scene, tmp_path):
     config.write_text("track:\n  marker_colour: blue\n")
     good = _write_video(tmp_path / "good.mp4", render(truth[:3], visible[:3]))
     assert "found 0 blue blobs" in _bad(run, tmp_path, good, "--config", config)
+
+
+def test_a_video_read_again_is_labelled_from_views_missing_one_more_than_the_fullest(caplog):
+    """The markers missing from the fullest views are those hidden throughout; a view with
+    more missing has others hidden for a moment (an occluder over a lip's outer row)."""
+    with caplog.at_level("WARNING", logger="lipanim"):
+        assert [tr.fewest_instead(tr.TrackingError("x", most), "v.mp4")
+                for most in (15, 14, 13, 12)] == [14, 13, 12, 12]
+    assert "v.mp4: no frame shows all 16 markers (at most 15)" in caplog.text
+    assert "from a still frame with 14 or more" in caplog.text
+    for most in (0, 11, 16):
+        with pytest.raises(tr.TrackingError):
+            tr.fewest_instead(tr.TrackingError("x", most), "v.mp4")
 
 
 def test_track_of_no_frames_is_an_error():
