@@ -125,6 +125,7 @@ PRESSED_AREA = 0.7  # inner pairs pressed together: each showing this × its usu
 # middle marker up to OUTER_DENT inside the line through its neighbours; the others between
 # a corner and a middle lie beyond it by OUTER_BULGE at least (upper lip, lower lip)
 OUTER_DENT, OUTER_BULGE = 0.06, (0.04, 0.015)
+UPSIDE_DOWN = 0.02  # bow_depth under minus this: the mouth looks upside down (a warning)
 BACKWARD_AFTER = 60  # frames tracked forward before the ones before the first good frame
 DEFAULTS = TrackConfig()
 log = logging.getLogger("lipanim")
@@ -214,11 +215,10 @@ def label_partial(centres: np.ndarray, radius: float) -> tuple | None:
     o = points[outer]  # (8, 2) the outer contour in SPEC order
     width = o[4, 0] - o[0, 0]
     columns = ((1, 7), (2, 6), (3, 5))  # on a contour: upper and lower of each, left to right
-    for j in (1, 2, 3, 5, 6, 7):  # each beyond the line through its contour neighbours
-        ends = o[sorted([j - 1, (j + 1) % N_PER_CONTOUR], key=lambda i: o[i, 0])]
-        inside = (1.0 if j < 4 else -1.0) * (o[j, 1] - np.interp(o[j, 0], *ends.T))
-        if inside > (OUTER_DENT if j in (2, 6) else -OUTER_BULGE[j > 4]) * width:
-            return None  # an inner marker, the outer one missing
+    upper, lower = OUTER_BULGE
+    deepest = np.array([0.0, -upper, OUTER_DENT, -upper, 0.0, -lower, OUTER_DENT, -lower])
+    if (_depths_inside(o) > deepest * width).any():
+        return None  # an inner marker, the outer one missing
     # places: the two corners, then each column twice; x where each is expected
     place_x = np.r_[o[0, 0] + 0.1 * width, o[4, 0] - 0.1 * width,
                     np.repeat([0.5 * (o[u, 0] + o[lo, 0]) for u, lo in columns], 2)]
@@ -275,6 +275,37 @@ def label_partial(centres: np.ndarray, radius: float) -> tuple | None:
     places = filled @ turn.T + mean
     places[found] = centres[order[found]]
     return order, places
+
+
+def _depths_inside(outer: np.ndarray) -> np.ndarray:
+    """(8,) px: how far each marker of the outer contour ``outer`` (8, 2) px (SPEC order, in
+    the mouth's own axes) lies inside the line through its two neighbours on it (negative:
+    beyond it); 0 for the corners."""
+    depth = np.zeros(N_PER_CONTOUR)
+    for j in (1, 2, 3, 5, 6, 7):
+        ends = outer[sorted([j - 1, (j + 1) % N_PER_CONTOUR], key=lambda i: outer[i, 0])]
+        depth[j] = (1.0 if j < 4 else -1.0) * (outer[j, 1] - np.interp(outer[j, 0], *ends.T))
+    return depth
+
+
+def bow_depth(points: np.ndarray) -> float | None:
+    """How much deeper inside its neighbours' line the upper lip's middle marker lies than
+    the lower lip's, × the mouth's width: the median over up to 300 of the frames of
+    ``points`` (T, 16, 2) px that show the outer 8; None with under 10 such frames.
+
+    Positive for an upright mouth, by its Cupid's bow (on the truth of 89 sessions, both
+    faces: above 0 in all of 14,005 frames, every session's median 0.027 or more);
+    negative for one upside down, whose lips the labelling swaps (a camera mounted upside
+    down: clean turned 180°, every marker labelled wrongly)."""
+    full = points[np.isfinite(points[:, :N_PER_CONTOUR]).all(axis=(1, 2)), :N_PER_CONTOUR]
+    if len(full) < 10:
+        return None
+    values = []
+    for outer in full[::max(1, len(full) // 300)]:
+        level = outer @ _levelling(outer[0], outer[4])
+        depth = _depths_inside(level)
+        values.append((depth[2] - depth[6]) / (level[4, 0] - level[0, 0]))
+    return float(np.median(values))
 
 
 def _levelling(left: np.ndarray, right: np.ndarray) -> np.ndarray:
@@ -1726,6 +1757,13 @@ def track_video(path, config: TrackConfig = DEFAULTS, *, progress: bool = False)
             points, confidence = tracked(fewest_instead(e, path), "tracking again")
     except TrackingError as e:
         raise in_file(path, str(e)) from None
+    bow = bow_depth(points)
+    if bow is not None and bow < -UPSIDE_DOWN:
+        log.warning("%s: the mouth looks upside down (the upper lip's middle marker bulges "
+                    "out, the lower's dips in: %.3f of its width), and its identities are "
+                    "read for an upright one; turn the video (for a camera mounted upside "
+                    "down: ffmpeg -display_rotation 180 -i VIDEO -c copy TURNED.mp4)", path,
+                    bow)
     return Tracks(video=str(path), fps=info.fps, image_size=(info.width, info.height),
                   times=np.arange(len(points)) / info.fps, points=points,
                   confidence=confidence)

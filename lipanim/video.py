@@ -1,10 +1,13 @@
 """Video files through PyAV: H.264 MP4 writing (atomic, SPEC §6) and frame reading.
 
-Frames are (H, W, 3) uint8 RGB, row 0 at the top. Frame i of a video at ``fps`` is at
-t = i / fps (SPEC §2), whatever the file's own timestamps say.
+Frames are (H, W, 3) uint8 RGB, row 0 at the top, turned as the file's display matrix says
+(a phone held upright records its frames on their side with a 90° rotation to show them by):
+as players show them, so that tracks are in the pixels a user sees. Frame i of a video at
+``fps`` is at t = i / fps (SPEC §2), whatever the file's own timestamps say.
 """
 
 import contextlib
+import logging
 import os
 import tempfile
 from collections.abc import Iterator
@@ -17,6 +20,7 @@ import numpy as np
 
 from lipanim.errors import in_file
 
+log = logging.getLogger("lipanim")
 PRESETS = ("ultrafast", "superfast", "veryfast", "faster", "fast", "medium", "slow", "slower",
            "veryslow")
 
@@ -120,7 +124,8 @@ def _open(path) -> "av.container.InputContainer":
 
 
 def probe(path: str | os.PathLike) -> VideoInfo:
-    """The first video stream's frame rate, size and frame count; InputError if unreadable."""
+    """The first video stream's frame rate, size as shown (turned by its display matrix) and
+    frame count; InputError if unreadable."""
     with _open(path) as container:
         stream = container.streams.video[0]
         rate = stream.average_rate or stream.guessed_rate or stream.base_rate
@@ -131,19 +136,45 @@ def probe(path: str | os.PathLike) -> VideoInfo:
             frames = round(float(stream.duration * stream.time_base) * float(rate))
         elif not frames and container.duration:
             frames = round(container.duration / av.time_base * float(rate))
-        return VideoInfo(fps=float(rate), width=stream.codec_context.width,
-                         height=stream.codec_context.height, frames=frames)
+        width, height = stream.codec_context.width, stream.codec_context.height
+        if _quarter_turns(_first_rotation(container, stream)) % 2:
+            width, height = height, width
+        return VideoInfo(fps=float(rate), width=width, height=height, frames=frames)
+
+
+def _first_rotation(container, stream) -> float:
+    """Degrees counter-clockwise that the first frame is shown turned by (0 if none)."""
+    try:
+        for frame in container.decode(stream):
+            return frame.rotation
+    except av.error.FFmpegError:
+        pass  # read_frames says so
+    return 0
+
+
+def _quarter_turns(rotation: float) -> int:
+    """Quarter turns counter-clockwise (0-3) for a display ``rotation`` in degrees; 0 for
+    one that is not a multiple of 90 (the frames are then read as stored)."""
+    return int(round(rotation / 90.0)) % 4 if rotation % 90 == 0 else 0
 
 
 def read_frames(path: str | os.PathLike) -> Iterator[np.ndarray]:
-    """The frames (H, W, 3) uint8 RGB of the first video stream, in order."""
+    """The frames (H, W, 3) uint8 RGB of the first video stream, in order, turned as its
+    display matrix says."""
     container = _open(path)
     try:
         stream = container.streams.video[0]
         stream.thread_type = "AUTO"
+        warned = False
         try:
             for frame in container.decode(stream):
-                yield frame.to_ndarray(format="rgb24")
+                image = frame.to_ndarray(format="rgb24")
+                turns = _quarter_turns(frame.rotation)
+                if frame.rotation % 90 and not warned:
+                    log.warning("%s: shown turned by %g°, not a multiple of 90°: read as "
+                                "stored", path, frame.rotation)
+                    warned = True
+                yield np.ascontiguousarray(np.rot90(image, turns)) if turns else image
         except av.error.FFmpegError as e:
             raise in_file(path, f"cannot decode video ({e})") from None
     finally:

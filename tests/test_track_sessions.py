@@ -155,3 +155,68 @@ def test_video_from_other_encoders_tracks_as_well(kind, tmp_path):
     result = evaluate(points, truth.points2d[:150], truth.visible[:150])
     assert result["rmse_px_all"] < 0.3 and result["identity_swaps"] == 0
     assert result["detection_rate"] > 0.9 and result["false_detections"] == 0
+
+
+def _write_turned(path, frames, turns: int, rotation: int) -> None:
+    """``frames`` stored turned by ``turns`` quarter turns counter-clockwise, with a display
+    rotation of ``rotation`` degrees (counter-clockwise) in the file, as a phone writes."""
+    import av
+
+    stored = [np.ascontiguousarray(np.rot90(f, turns)) for f in frames]
+    with av.open(str(path), "w") as container:
+        stream = container.add_stream("libx264", rate=30)
+        stream.height, stream.width = stored[0].shape[:2]
+        stream.pix_fmt, stream.options = "yuv420p", {"crf": "18"}
+        if rotation:
+            stream.set_display_rotation(rotation)
+        for frame in stored:
+            container.mux(stream.encode(av.VideoFrame.from_ndarray(frame, format="rgb24")))
+        container.mux(stream.encode())
+
+
+def test_a_video_stored_on_its_side_is_read_as_it_is_shown(tmp_path):
+    # a phone held upright stores its frames on their side with a display rotation: read
+    # turned as players show them, it tracks as the upright session
+    folder = SESSIONS / "clean"
+    if not (folder / "video.mp4").exists():
+        pytest.skip(f"no sample session {folder}")
+    truth = load_truth(folder / "truth.json")
+    frames = list(video.read_frames(folder / "video.mp4"))[:100]
+    path = tmp_path / "phone.mp4"
+    _write_turned(path, frames, turns=-1, rotation=90)  # stored turned clockwise
+    info = video.probe(path)
+    assert (info.width, info.height, info.frames) == (640, 480, 100)
+    first = next(video.read_frames(path))
+    assert first.shape == (480, 640, 3) and np.abs(first.astype(int) - frames[0]).mean() < 2
+    tracks = tr.track_video(path)
+    assert tracks.image_size == (640, 480)
+    result = evaluate(tracks.points, truth.points2d[:100], truth.visible[:100])
+    assert result["rmse_px_all"] < 0.3 and result["identity_swaps"] == 0
+    assert result["detection_rate"] > 0.9
+
+
+def test_a_mouth_upside_down_is_warned_about(tmp_path, caplog):
+    # a camera mounted upside down: the lips read swapped (the Cupid's bow below), every
+    # marker labelled wrongly; the warning says how to turn the video
+    folder = SESSIONS / "clean"
+    if not (folder / "video.mp4").exists():
+        pytest.skip(f"no sample session {folder}")
+    frames = list(video.read_frames(folder / "video.mp4"))[:100]
+    path = tmp_path / "upside_down.mp4"
+    _write_turned(path, frames, turns=2, rotation=0)
+    with caplog.at_level("WARNING", logger="lipanim"):
+        tr.track_video(path)
+    assert "upside_down.mp4: the mouth looks upside down" in caplog.text
+    assert "-display_rotation 180" in caplog.text
+    upright, _ = tr.track(frames)
+    turned, _ = tr.track(np.ascontiguousarray(np.rot90(f, 2)) for f in frames)
+    assert tr.bow_depth(upright) > 0.04 and tr.bow_depth(turned) < -0.04
+    assert tr.bow_depth(upright[:5]) is None  # too few frames to tell
+    caplog.clear()
+    _write_turned(path, frames, turns=2, rotation=180)  # shown turned back: upright
+    with caplog.at_level("WARNING", logger="lipanim"):
+        tracks = tr.track_video(path)
+    assert "upside down" not in caplog.text
+    truth = load_truth(folder / "truth.json")
+    result = evaluate(tracks.points, truth.points2d[:100], truth.visible[:100])
+    assert result["rmse_px_all"] < 0.3 and result["identity_swaps"] == 0
