@@ -393,7 +393,8 @@ def send(source: str, model, config: Config, *, host: str, port: int, camera_pat
         def live(frames, fewest):
             return _live_keys(counting(frames, advance), info.fps, model, config, camera,
                               (info.width, info.height), pace=realtime and stamps is None,
-                              stamps=stamps, fewest=fewest)
+                              stamps=stamps, fewest=fewest,
+                              source=f"camera {source}" if stamps is not None else source)
 
         keys = live(frames, N_MARKERS)
         try:
@@ -429,19 +430,20 @@ def send(source: str, model, config: Config, *, host: str, port: int, camera_pat
 
 
 def _live_keys(frames, fps: float, model, config: Config, camera, size, *, pace: bool,
-               stamps: list | None = None, fewest: int = N_MARKERS):
+               stamps: list | None = None, fewest: int = N_MARKERS, source: str = "the video"):
     """The sender's stages, a frame at a time: track (labelled from ``fewest`` markers or
     more: :func:`track.track_live`), calibrate, lift, sample keys. Yields LiveKey. Frame i is at
     i / ``fps`` s, or, from a camera, at ``stamps[i]`` (s since its first frame was read: a
     camera drops frames when the reader falls behind). ``pace``: no faster than ``fps`` (a
-    file played as a camera would be)."""
+    file played as a camera would be). ``source`` names the video in warnings."""
     from lipanim import animate, lift
     from lipanim.track import prepare_kernels, track_live
 
     cfg = config.animate
     prepare_kernels()
     tracked = track_live(frames, config=config.track, fewest=fewest)
-    pose, tracked = _calibrated(tracked, model.rest_markers, camera, size, cfg.fov_deg)
+    pose, tracked = _calibrated(tracked, model.rest_markers, camera, size, cfg.fov_deg,
+                                source=source)
     if cfg.depth == "prior":
         basis, spread = animate.lip_motion_model(model.rest_markers)
 
@@ -487,14 +489,17 @@ def _connected(host: str, port: int):
         yield transmit
 
 
-def _calibrated(tracked, rest_markers, camera, size, fov_deg: float, *, search: int = 30):
+def _calibrated(tracked, rest_markers, camera, size, fov_deg: float, *, search: int = 30,
+                source: str = "the video"):
     """The camera pose, and ``tracked`` (an iterator of (index, points (16, 2), confidence))
     to go on with. camera.json's pose if it has one (a helmet camera calibrated against the
     model once: `lipanim calibrate`); else solvePnP (with its intrinsics, or a centred
     pinhole of ``fov_deg``) on the one of the first ``search`` tracked frames the rest
-    markers fit best, as `animate` does (those frames are held back meanwhile)."""
+    markers fit best, as `animate` does (those frames are held back meanwhile), warning of
+    a mouth upside down in ``source``."""
     from lipanim import lift
     from lipanim.pipeline import warn_if_poor_fit
+    from lipanim.track import warn_if_upside_down
 
     if camera is not None and camera.posed:
         index, points, confidence = next(tracked)
@@ -503,6 +508,7 @@ def _calibrated(tracked, rest_markers, camera, size, fov_deg: float, *, search: 
         log.info("camera pose from camera.json")
         return pose, itertools.chain([(index, points, confidence)], tracked)
     held_back = list(itertools.islice(tracked, search))
+    warn_if_upside_down(np.stack([p for _, p, _ in held_back]), source)
     K, dist = ((camera.K, camera.dist) if camera is not None
                else (lift.intrinsics_from_fov(size, fov_deg), None))
     pose = lift.calibrate(np.stack([p for _, p, _ in held_back]), rest_markers, K, dist)

@@ -308,6 +308,17 @@ def bow_depth(points: np.ndarray) -> float | None:
     return float(np.median(values))
 
 
+def warn_if_upside_down(points: np.ndarray, where) -> None:
+    """A warning naming ``where`` (the video) when the tracks ``points`` (T, 16, 2) px read
+    as a mouth upside down (:func:`bow_depth` under minus :data:`UPSIDE_DOWN`)."""
+    bow = bow_depth(points)
+    if bow is not None and bow < -UPSIDE_DOWN:
+        log.warning("%s: the mouth looks upside down (the upper lip's middle marker bulges "
+                    "out, the lower's dips in: %.3f of its width), and its identities are "
+                    "read for an upright one; turn the camera or the video (a file: ffmpeg "
+                    "-display_rotation 180 -i VIDEO -c copy TURNED.mp4)", where, bow)
+
+
 def _levelling(left: np.ndarray, right: np.ndarray) -> np.ndarray:
     """(2, 2): ``points @`` it turns (N, 2) px about the origin so that the line from
     ``left`` to ``right`` (2,) px (the mouth's corners) is level, pointing right; the identity
@@ -1757,13 +1768,7 @@ def track_video(path, config: TrackConfig = DEFAULTS, *, progress: bool = False)
             points, confidence = tracked(fewest_instead(e, path), "tracking again")
     except TrackingError as e:
         raise in_file(path, str(e)) from None
-    bow = bow_depth(points)
-    if bow is not None and bow < -UPSIDE_DOWN:
-        log.warning("%s: the mouth looks upside down (the upper lip's middle marker bulges "
-                    "out, the lower's dips in: %.3f of its width), and its identities are "
-                    "read for an upright one; turn the video (for a camera mounted upside "
-                    "down: ffmpeg -display_rotation 180 -i VIDEO -c copy TURNED.mp4)", path,
-                    bow)
+    warn_if_upside_down(points, path)
     return Tracks(video=str(path), fps=info.fps, image_size=(info.width, info.height),
                   times=np.arange(len(points)) / info.fps, points=points,
                   confidence=confidence)

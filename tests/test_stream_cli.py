@@ -267,6 +267,22 @@ def test_the_sender_reads_a_video_that_never_shows_all_16_again(run, tmp_path):
     assert "with inner_1, inner_3 not in view" in result.stderr
 
 
+def test_the_sender_and_calibrate_say_when_the_mouth_looks_upside_down(run, tmp_path):
+    # a camera mounted upside down: the lips read swapped (then the sender wants the receiver)
+    from lipanim.video import read_frames
+
+    turned = tmp_path / "upside_down.mp4"
+    with mp4_writer(turned, fps=30, width=640, height=480) as writer:
+        for frame in itertools.islice(read_frames(CLEAN / "video.mp4"), 60):
+            writer.write(np.ascontiguousarray(frame[::-1, ::-1]))
+    port = _free_port()  # nobody listens there
+    result = run("stream", "send", turned, "--port", port, "--fast")
+    assert f"cannot connect to the receiver at 127.0.0.1:{port}" in _one_line_error(result)
+    assert "upside_down.mp4: the mouth looks upside down" in result.stderr
+    result = run("calibrate", turned, "-o", tmp_path / "camera.json")
+    assert "upside_down.mp4: the mouth looks upside down" in result.stderr
+
+
 def test_a_receiver_that_refuses_the_sender_stops_it_with_an_error(run, tmp_path):
     receiver, port = _start_receiver(tmp_path, "--out", "live.npz", "--token", "s3cret")
     try:
