@@ -227,6 +227,31 @@ def test_probe_counts_the_frames_of_containers_that_do_not(tmp_path, name, codec
     assert len(list(video.read_frames(out))) == 40
 
 
+@pytest.mark.parametrize("rotation, turns", [(90, 1), (-90, 3), (180, 2), (45, 0)])
+def test_frames_are_read_turned_as_the_display_matrix_says(tmp_path, caplog, rotation, turns):
+    """A phone stores its frames on their side with a rotation to show them by: read as
+    shown (counter-clockwise ``rotation`` degrees), and probed at the size shown; a
+    rotation that is no multiple of 90° is read as stored, with a warning."""
+    out = tmp_path / "turned.mp4"
+    stored = np.zeros((48, 64, 3), dtype=np.uint8)
+    stored[:8, :16] = 255  # the top left corner, white
+    with av.open(str(out), "w") as container:
+        stream = container.add_stream("libx264", rate=24)
+        stream.width, stream.height, stream.pix_fmt = 64, 48, "yuv420p"
+        stream.set_display_rotation(rotation)
+        for _ in range(3):
+            container.mux(stream.encode(av.VideoFrame.from_ndarray(stored, format="rgb24")))
+        container.mux(stream.encode())
+    with caplog.at_level("WARNING", logger="lipanim"):
+        frames = list(video.read_frames(out))
+    shown = np.rot90(stored, turns)
+    assert len(frames) == 3 and frames[0].shape == shown.shape
+    assert np.abs(frames[0].astype(int) - shown).mean() < 3
+    info = video.probe(out)
+    assert (info.height, info.width) == shown.shape[:2]
+    assert ("not a multiple of 90°: read as stored" in caplog.text) == (rotation == 45)
+
+
 def test_failed_mp4_write_leaves_the_old_file_and_no_temporary(tmp_path):
     out = tmp_path / "v.mp4"
     out.write_bytes(b"precious")
