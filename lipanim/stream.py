@@ -508,14 +508,15 @@ def _calibrated(tracked, rest_markers, camera, size, fov_deg: float, *, search: 
         log.info("camera pose from camera.json")
         return pose, itertools.chain([(index, points, confidence)], tracked)
     held_back = list(itertools.islice(tracked, search))
-    warn_if_upside_down(np.stack([p for _, p, _ in held_back]), source)
+    points = np.stack([p for _, p, _ in held_back])
+    warn_if_upside_down(points, source)
     K, dist = ((camera.K, camera.dist) if camera is not None
                else (lift.intrinsics_from_fov(size, fov_deg), None))
-    pose = lift.calibrate(np.stack([p for _, p, _ in held_back]), rest_markers, K, dist)
+    pose = lift.calibrate(points, rest_markers, K, dist)
     index = held_back[pose.frame][0]
     pose = replace(pose, frame=index)
     log.info("camera calibrated on frame %d: reprojection error %.3f px", index, pose.rms)
-    warn_if_poor_fit(np.stack([p for _, p, _ in held_back]), rest_markers, pose,
+    warn_if_poor_fit(points, rest_markers, pose,
                      "the mouth is not at rest in the first tracked frames (%.1f px from the "
                      "rest markers): depths will be off; calibrate the camera on a video "
                      "that starts at rest (lipanim calibrate) and give --camera")
