@@ -301,7 +301,7 @@ def bow_depth(points: np.ndarray) -> float | None:
     if len(full) < 10:
         return None
     values = []
-    for outer in full[::max(1, len(full) // 300)]:
+    for outer in full[np.linspace(0, len(full) - 1, min(len(full), 300)).astype(int)]:
         level = outer @ _levelling(outer[0], outer[4])
         depth = _depths_inside(level)
         values.append((depth[2] - depth[6]) / (level[4, 0] - level[0, 0]))
