@@ -737,7 +737,7 @@ class _Tracker:
         beside it three times its size, in fast speech), or on both merged (the centre pulled
         to the other). With the stiller labelled frame (:func:`_first_good`) and the row
         check's tolerance (:meth:`_shifted_a_row`) this takes the identity swaps on 30
-        sessions (samples, stress, other face, real motion) from 15 to none (README)."""
+        sessions (samples, stress, other face, real motion) from 15 to none (docs/tracking.md)."""
         drop = np.zeros(N_MARKERS, dtype=bool)
         if len(blobs.centres) == 0 or ok.all():
             return drop
