@@ -1524,8 +1524,10 @@ def _first_good(frames, cfg: TrackConfig, fewest: int = N_MARKERS):
         message = (f"found at least {least} {colour} blobs {where}, more than the 16 markers; "
                    "narrow track.hue_tolerance or raise track.min_area / track.min_saturation")
     else:
-        message = (f"no frame {where} shows exactly 16 {colour} blobs (between {least} and "
-                   f"{most}); check track.min_area or track.hue_tolerance")
+        message = (f"no frame {where} shows 16 {colour} blobs that read as the 16 markers "
+                   f"with the mouth still ({least} to {most} a frame: a sticker fallen off, "
+                   f"broken in two or turned away, or something else {colour} in view?); "
+                   "check track.min_area or track.hue_tolerance")
     raise TrackingError(message, most)
 
 

@@ -999,6 +999,12 @@ def test_track_rejects_bad_videos(run, scene, tmp_path):
     with pytest.raises(tr.TrackingError, match="at most 11 green blobs in the first 3 frames, "
                        "and no still frame with 12 to 15 apart that read as the 8 outer"):
         tr.track(render(truth[:3], few), config=TrackConfig(), fewest=12)
+    once, speck = visible[:3].copy(), truth[:3].copy()
+    once[[0, 2], 2] = False  # outer_2 fallen off; a green speck on the chin in frame 1 alone
+    speck[1, 2] = truth[1, 6] + [0, 25]
+    assert ("no frame in the first 3 frames shows 16 green blobs that read as the 16 markers "
+            "with the mouth still (15 to 16 a frame: a sticker fallen off") in _bad(
+        run, tmp_path, _write_video(tmp_path / "once.mp4", render(speck, once)))
     config = tmp_path / "blue.yaml"
     config.write_text("track:\n  marker_colour: blue\n")
     good = _write_video(tmp_path / "good.mp4", render(truth[:3], visible[:3]))
