@@ -85,10 +85,13 @@ def displaced(rest: np.ndarray, moving: np.ndarray, weights: np.ndarray,
         markers = markers[None]
     if markers.shape[1:] != (N_MARKERS, 3):
         raise ValueError(f"markers must be (T, 16, 3), got {markers.shape}")
-    displacement = (markers - rest_markers).astype(np.float32)  # (T, 16, 3)
+    displacement = markers - rest_markers  # (T, 16, 3)
     frames = len(markers)
-    moved = weights.astype(np.float32) @ displacement.transpose(1, 0, 2).reshape(
-        N_MARKERS, -1)  # (M, T·3): one BLAS product for all frames
+    # (M, T·3): one BLAS product for all frames, in float64 and then rounded, so that a
+    # frame comes out the same to the bit however many frames are computed with it (BLAS's
+    # float32 kernels sum in an order that depends on the product's width)
+    moved = (np.asarray(weights, dtype=np.float64) @ displacement.transpose(1, 0, 2).reshape(
+        N_MARKERS, -1)).astype(np.float32)
     out = np.broadcast_to(rest.astype(np.float32), (frames,) + rest.shape).copy()
     out[:, moving] += moved.reshape(len(moving), frames, 3).transpose(1, 0, 2)
     return out
