@@ -9,9 +9,13 @@ from lipanim.samples import SAMPLES, speech_sample
 
 
 def test_bundled_sample_is_what_the_generator_makes():
+    """To rounding: numpy's maths differs in the last bit between machines and releases
+    (its SIMD kernels are chosen by the CPU), which files made on one machine cannot
+    follow (1 ulp in 21 of 3,888 values on an AMD EPYC with numpy 2.4.6)."""
     keys, truth = speech_sample()
-    np.testing.assert_array_equal(load_keys(SAMPLES / "speech.keys.json").points, keys.points)
-    np.testing.assert_array_equal(load_traj(SAMPLES / "speech.truth.json").points, truth.points)
+    for shipped, made in ((load_keys(SAMPLES / "speech.keys.json").points, keys.points),
+                          (load_traj(SAMPLES / "speech.truth.json").points, truth.points)):
+        np.testing.assert_allclose(shipped, made, rtol=1e-12, atol=1e-15)
 
 
 def test_interp_of_the_sample_is_close_to_its_truth(run, tmp_path):
