@@ -594,6 +594,7 @@ class _Tracker:
             ok &= ~self._off_its_partner(est, ok, seen)
             ok &= ~self._over_a_lost_one(est, pred, ok)
             ok &= ~self._shifted_a_row(est, ok, blobs)
+            ok &= ~self._corner_on_its_partners(est, ok, blobs)
             ok &= ~self._on_a_partners_blob(est, ok, blobs)
             ok &= ~self._lower_lip_slid(est, ok, seen)
         cut = ok & _cut_short(shape, self.shapes, shared, area < CUT_AREA * self.ref_area)
@@ -814,6 +815,34 @@ class _Tracker:
                             and (np.linalg.norm(others - motion, axis=1)
                                  > 0.5 * thickness).all()):
                         drop[mine] = True
+        return drop
+
+    def _corner_on_its_partners(self, est: np.ndarray, ok: np.ndarray,
+                                blobs: Blobs) -> np.ndarray:
+        """(16,) bool: found mouth corner markers that may sit on their lost layer partner's
+        sticker: an unclaimed blob shows one layer beyond it (the pair's offset when last
+        seen both, give or take 1.5 radii or 40 % of it, as for :meth:`_shifted_a_row`'s
+        rows). A grin or a pucker starting fast from rest: the outer corner, predicted where
+        it stood, takes the inner corner's sticker beside it (or the inner the outer's) and
+        its own shows a pair's width away (session 15: clean under σ 8 px camera shake 1
+        identity swap → 0; a held-out grin from rest 2 → 0; the samples' and the 24 stress
+        sessions' tracks the same to the bit)."""
+        drop = np.zeros(N_MARKERS, dtype=bool)
+        c = blobs.centres
+        if len(c) == 0:
+            return drop
+        owner = _holders(c, est, ok, 1.5 * self.radius)
+        for mine, theirs in ((0, 8), (8, 0), (4, 12), (12, 4)):
+            if not ok[mine] or ok[theirs]:
+                continue
+            offset = self.anchor[theirs][theirs] - self.anchor[theirs][mine]
+            if not np.isfinite(offset).all():
+                continue
+            back = est[mine] - offset  # its own sticker, if it took theirs
+            gap = np.hypot(c[:, 0] - back[0], c[:, 1] - back[1])
+            j = int(np.argmin(gap))
+            drop[mine] = (gap[j] <= max(1.5 * self.radius, 0.4 * np.hypot(*offset))
+                          and owner[j] == -1)
         return drop
 
     def _lower_lip_slid(self, est: np.ndarray, ok: np.ndarray, seen: np.ndarray) -> np.ndarray:

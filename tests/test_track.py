@@ -364,6 +364,45 @@ def test_pressed_together_marks_only_found_inner_pairs_nearer_than_the_limit():
     assert not tr._pressed_together(points, found, 8.0).any()
 
 
+def test_a_corner_on_its_lost_partners_sticker_is_not_trusted():
+    """A grin starting fast from rest: the outer corner, predicted where it stood, takes the
+    inner corner's sticker, which is lost; its own sticker shows a pair's width beyond it,
+    unclaimed, so it is reported lost (and an inner corner on the outer's sticker the same).
+    A corner whose partner is hidden, nothing beyond it, or the blob there another marker's,
+    is kept."""
+    from types import SimpleNamespace
+
+    truth = mouth_motion(1, seed=3)[0]
+    tracker = SimpleNamespace(radius=6.0, anchor=np.broadcast_to(truth, (16, 16, 2)).copy())
+    grin = truth.copy()
+    grin[[0, 8]] -= [30.0, 0.0]  # the left pair 30 px further left; 24 px apart
+    est = grin.copy()
+    est[0] = grin[8]  # the outer corner on the inner one's sticker
+    ok = np.ones(16, dtype=bool)
+    ok[8] = False
+    blobs = st.Blobs(centres=grin.copy(), areas=np.full(16, np.pi * 36.0))
+    assert list(np.flatnonzero(tr._Tracker._corner_on_its_partners(tracker, est, ok, blobs))) \
+        == [0]
+    # a pucker: the inner corner on the outer's sticker, its own a pair's width inside
+    pucker = truth.copy()
+    pucker[[4, 12]] -= [30.0, 0.0]
+    est, ok = pucker.copy(), np.ones(16, dtype=bool)
+    est[12], ok[4] = pucker[4], False
+    blobs = st.Blobs(centres=pucker.copy(), areas=np.full(16, np.pi * 36.0))
+    assert list(np.flatnonzero(tr._Tracker._corner_on_its_partners(tracker, est, ok, blobs))) \
+        == [12]
+    # the inner corner hidden by the lips: nothing beyond the outer one
+    est, ok = truth.copy(), np.ones(16, dtype=bool)
+    ok[8] = False
+    hidden = st.Blobs(centres=np.delete(truth, 8, axis=0), areas=np.full(15, np.pi * 36.0))
+    assert not tr._Tracker._corner_on_its_partners(tracker, est, ok, hidden).any()
+    # the blob beyond is a found marker's
+    est = truth.copy()
+    est[1] = truth[0] - (truth[8] - truth[0])
+    blobs = st.Blobs(centres=np.delete(est, 8, axis=0), areas=np.full(15, np.pi * 36.0))
+    assert not tr._Tracker._corner_on_its_partners(tracker, est, ok, blobs).any()
+
+
 def test_a_row_on_the_next_rows_stickers_is_not_trusted():
     """A lower lip snapping up by more than half its thickness against its prediction: its
     inner markers land on its outer stickers, its outer ones are lost. Their own stickers
