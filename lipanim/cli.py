@@ -7,6 +7,7 @@ code 2 and no output file. Logs go to stderr; data go to files.
 import functools
 import json
 import logging
+import signal
 import sys
 import time
 from pathlib import Path
@@ -494,7 +495,14 @@ def config_command(config, defaults):
 
 
 def main():
+    signal.signal(signal.SIGTERM, _terminated)
     cli(prog_name="lipanim")
+
+
+def _terminated(signum, frame):
+    """A kill (SIGTERM: `timeout`, a job scheduler, a closed terminal's session) unwinds like
+    Ctrl-C does, so that a file being written is removed, not left as a temporary file."""
+    raise SystemExit(128 + signum)
 
 
 if __name__ == "__main__":

@@ -291,3 +291,23 @@ def test_session_round_trips_truth_and_camera(tmp_path):
     session.camera_path.write_text(json.dumps(data))
     with pytest.raises(InputError, match="camera.json: R must be a rotation"):
         session.load_camera()
+
+
+def test_a_killed_synth_leaves_no_temporary_or_partial_file(tmp_path):
+    """SIGTERM (`timeout`, a job scheduler) while the video is being written: exit 143, and
+    the temporary file is gone (a kill used to leave it)."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "s"
+    proc = subprocess.Popen([sys.executable, "-m", "lipanim", "synth", "-q", "--duration", "2",
+                             "--out", str(out)], stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 120
+    while not list(out.glob(".video.*")) and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.02)
+    assert proc.poll() is None, "synth ended before it was writing its video"
+    proc.send_signal(signal.SIGTERM)
+    assert proc.wait(timeout=60) == 128 + signal.SIGTERM
+    assert not out.exists() or not [p.name for p in out.iterdir() if p.name.startswith(".")]
