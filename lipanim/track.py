@@ -790,19 +790,16 @@ class _Tracker:
                         clear.append(mine)
                     if not ok[mine] or ok[theirs]:
                         continue
-                    offset = self.anchor[theirs][theirs] - self.anchor[theirs][mine]
-                    if not np.isfinite(offset).all():
+                    j, thickness = _own_sticker_back(self.anchor, self.radius, mine, theirs, est, c)
+                    if thickness is None:
                         continue
                     asked += 1  # a column that can tell
-                    back = est[mine] - offset  # its own sticker, if it took theirs
-                    gap = np.hypot(c[:, 0] - back[0], c[:, 1] - back[1])
-                    j = int(np.argmin(gap))
-                    if gap[j] > max(1.5 * self.radius, 0.4 * np.hypot(*offset)):
+                    if j < 0:
                         clear.append(mine)
                         continue
                     if owner[j] == -1 or (owner[j] == beyond and beyond >= 0 and areas[j]
                                           >= MERGED_AREA * self.ref_area[beyond]):
-                        suspects.append((mine, np.hypot(*offset)))
+                        suspects.append((mine, thickness))
                     else:
                         clear.append(mine)
                 if len(suspects) >= 2 or (len(suspects) == 1 and asked == 1 and not against):
@@ -833,17 +830,11 @@ class _Tracker:
             return drop
         owner = _holders(c, est, ok, 1.5 * self.radius)
         for mine, theirs in ((0, 8), (8, 0), (4, 12), (12, 4)):
-            if not ok[mine] or ok[theirs]:
-                continue
-            offset = self.anchor[theirs][theirs] - self.anchor[theirs][mine]
-            if not np.isfinite(offset).all():
-                continue
-            back = est[mine] - offset  # its own sticker, if it took theirs
-            gap = np.hypot(c[:, 0] - back[0], c[:, 1] - back[1])
-            j = int(np.argmin(gap))
-            drop[mine] = (gap[j] <= max(1.5 * self.radius, 0.4 * np.hypot(*offset))
-                          and owner[j] == -1)
+            if ok[mine] and not ok[theirs]:
+                j, _ = _own_sticker_back(self.anchor, self.radius, mine, theirs, est, c)
+                drop[mine] = j >= 0 and owner[j] == -1
         return drop
+
 
     def _lower_lip_slid(self, est: np.ndarray, ok: np.ndarray, seen: np.ndarray) -> np.ndarray:
         """(16,) bool: the lower lip's found markers when, since the last frame, they moved
@@ -1192,6 +1183,23 @@ def _cut_short(measured: np.ndarray, usual: np.ndarray, shared: np.ndarray,
                                     < CUT_MAJOR * semi_major[len(measured):])
 
 
+def _own_sticker_back(anchor: np.ndarray, radius: float, mine: int, theirs: int,
+                      est: np.ndarray, centres: np.ndarray) -> tuple[int, float | None]:
+    """Where marker ``mine``'s own sticker would show if it took its layer partner
+    ``theirs``'s: the index of the blob (``centres`` (N, 2) px) at ``est[mine]`` less the
+    two's offset when last seen both (``anchor`` (16, 16, 2) px: every marker where each was
+    last found), within 1.5 ``radius`` or 40 % of that offset (the lip has thickened or
+    thinned since), else -1; and the offset's length, px (None when never seen together)."""
+    offset = anchor[theirs][theirs] - anchor[theirs][mine]
+    if not np.isfinite(offset).all():
+        return -1, None
+    back = est[mine] - offset
+    gap = np.hypot(centres[:, 0] - back[0], centres[:, 1] - back[1])
+    j = int(np.argmin(gap))
+    thickness = float(np.hypot(*offset))
+    return (j if gap[j] <= max(1.5 * radius, 0.4 * thickness) else -1), thickness
+
+
 def _holders(centres: np.ndarray, est: np.ndarray, ok: np.ndarray, reach: float) -> np.ndarray:
     """(N,) int: for each blob centre (N, 2) px, the nearest found (``ok`` (16,)) marker at
     ``est`` (16, 2) px within ``reach`` px, else -1 (the blob is unclaimed)."""
@@ -1517,9 +1525,7 @@ def _first_good(frames, cfg: TrackConfig, fewest: int = N_MARKERS):
         return buffered, *moving, 0
     if not buffered:
         raise TrackingError("the video has no frames")
-    for index, (frame, blobs) in enumerate(zip(buffered, scanned, strict=True)):
-        if not whole:
-            break
+    for index, (frame, blobs) in enumerate(zip(buffered, scanned, strict=True) if whole else ()):
         split = _split_merged_pairs(frame, blobs, cfg)  # two touch in every frame
         if split is not None and _labels_plausibly(split):
             return buffered, index, split, 0
