@@ -108,11 +108,16 @@ def _hsv_mask(image, x0, y0, x1, y1, stride, hues, min_saturation, min_value):
     (bit-exact: OpenCV's integer arithmetic)."""
     rows, columns = (y1 - y0 + stride - 1) // stride, (x1 - x0 + stride - 1) // stride
     mask = np.zeros((rows, columns), dtype=np.uint8)
+    # the hues each channel's being the largest gives (red -30 … 30, green 30 … 90, blue
+    # 90 … 150): a pixel whose largest channel gives none in range is passed over at once
+    red, green, blue = hues[:31].any() or hues[150:].any(), hues[30:91].any(), hues[90:151].any()
     for i in range(rows):
         for j in range(columns):
             y, x = y0 + i * stride, x0 + j * stride
             r, g, b = np.int64(image[y, x, 0]), np.int64(image[y, x, 1]), np.int64(image[y, x, 2])
             v = max(r, g, b)
+            if not (red if v == r else green if v == g else blue):
+                continue
             diff = v - min(r, g, b)
             if v < min_value or (diff * _SATURATION_DIVISION[v] + 2048) >> 12 < min_saturation:
                 continue
@@ -285,16 +290,10 @@ def refine_centres(
     m = len(c)
     if m == 0:
         return c, np.zeros(0), np.zeros(0), np.zeros((0, 2, 2)), np.zeros(0)
-    unit, semi_major = ellipse_frames(shapes)
     active = np.ones(m, dtype=bool) if active is None else np.asarray(active, dtype=bool)
-    # one window per sticker about where it starts, holding every disc it is weighed over
-    half = int(math.ceil(semi_major.max() + reach + 1.5)) + 2
-    c, total, peak, moments, shared = _refine(
-        np.ascontiguousarray(frame), np.asarray(weights, dtype=np.float64), c, unit,
-        semi_major, active, half, iterations, float(reach), OVERLAP_STEP,
-        np.full(m, np.inf) if caps is None else np.asarray(caps, dtype=np.float64))
-    area = np.where(peak > 0, total / np.where(peak > 0, peak, 1.0), 0.0)
-    return c, area, peak, moments, shared
+    return _refine(np.ascontiguousarray(frame), np.asarray(weights, dtype=np.float64), c,
+                   shapes, active, iterations, float(reach), OVERLAP_STEP,
+                   np.full(m, np.inf) if caps is None else np.asarray(caps, dtype=np.float64))
 
 
 @numba.njit(cache=True, nogil=True)
@@ -374,15 +373,15 @@ def _thresholds(frame, starts, half, weights):
 
 
 @numba.njit(cache=True, nogil=True)
-def _refine(frame, weights, centres, unit, semi, active, half, iterations, reach,
-            overlap_step, caps):
-    """The iterations of :func:`refine_centres` (see there): ``unit`` (M, 2, 2) maps each
-    ellipse onto the unit disc, ``semi`` (M,) px are their semi-major axes, ``half`` px the
-    half-size of the windows about the rounded starting ``centres`` (M, 2) px. Returns the
-    centres, the weight sums, peaks, second moments and shared areas (as there)."""
+def _refine(frame, weights, centres, shapes, active, iterations, reach, overlap_step, caps):
+    """:func:`refine_centres` (see there), compiled: the centres, visible areas, peaks,
+    second moments and shared areas."""
     h, w = frame.shape[0], frame.shape[1]
     m = centres.shape[0]
     c = centres.copy()
+    unit, semi = ellipse_frames(shapes)  # each ellipse onto the unit disc; semi-major axes
+    # one window per sticker about where it starts, holding every disc it is weighed over
+    half = int(math.ceil(semi.max() + reach + 1.5)) + 2
     start = np.rint(centres).astype(np.int64)
     thresh = _thresholds(frame, start, half, weights)
     total, peak, shared = np.zeros(m), np.zeros(m), np.zeros(m)
@@ -391,11 +390,17 @@ def _refine(frame, weights, centres, unit, semi, active, half, iterations, reach
     near = np.zeros(m, dtype=np.int64)
     # |U| (the largest eigenvalue of the symmetric U) is 1 / the semi-minor axis, so a pixel
     # with ρ = |U (p − c)| > 1 + g |U| lies more than g px outside: skipped without a sqrt
-    norm, covering = np.zeros(m), np.zeros(m)
+    # (and ρ < 1 − ½ |U| lies over ½ px inside: covered whole, without a sqrt either)
+    # and, its smallest eigenvalue λ being 1 / the semi-major axis, one with ρ < 1 + g λ lies
+    # less than g px outside
+    norm, covering, inside = np.zeros(m), np.zeros(m), np.zeros(m)
+    least = np.zeros(m)
     for i in range(m):
         a, b, d = unit[i, 0, 0], unit[i, 0, 1], unit[i, 1, 1]
         norm[i] = abs(0.5 * (a + d)) + math.sqrt(0.25 * (a - d) ** 2 + b * b)
+        least[i] = max(abs(0.5 * (a + d)) - math.sqrt(0.25 * (a - d) ** 2 + b * b), 0.0)
         covering[i] = (1.0 + 0.5 * norm[i] + 1e-3) ** 2  # ρ² beyond which it covers none
+        inside[i] = max(1.0 - 0.5 * norm[i] - 1e-3, 0.0) ** 2  # below which it covers all
     for it in range(iterations):
         grow = reach if it == 0 else 1.0
         last = it == iterations - 1
@@ -416,24 +421,43 @@ def _refine(frame, weights, centres, unit, semi, active, half, iterations, reach
             y1 = min(int(math.ceil(c[i, 1] + r)), start[i, 1] + half, h - 1)
             u00, u01, u10, u11 = unit[i, 0, 0], unit[i, 0, 1], unit[i, 1, 0], unit[i, 1, 1]
             reached = (1.0 + grow * norm[i] + 1e-3) ** 2
+            # alone (no neighbour near), its coverage of a pixel is not needed, only whether
+            # the pixel lies within grow px: sure below this ρ²
+            sure = max(1.0 + 0.999 * grow * least[i] - 1e-3, 0.0) ** 2 if k == 0 else 0.0
+            # |z|² = dᵀ UᵀU d <= reached: each row's span of x, a pixel wider each side
+            a00, a01, a11 = u00 * u00 + u10 * u10, u00 * u01 + u10 * u11, u01 * u01 + u11 * u11
             for y in range(y0, y1 + 1):
-                for x in range(x0, x1 + 1):
-                    dx, dy = x - c[i, 0], y - c[i, 1]
+                dy = y - c[i, 1]
+                disc = (a01 * dy) ** 2 - a00 * (a11 * dy * dy - reached)
+                if disc < 0.0:
+                    continue
+                root = math.sqrt(disc)
+                xa = max(x0, int(math.floor(c[i, 0] + (-a01 * dy - root) / a00)) - 1)
+                xb = min(x1, int(math.ceil(c[i, 0] + (-a01 * dy + root) / a00)) + 1)
+                for x in range(xa, xb + 1):
+                    dx = x - c[i, 0]
                     z1, z2 = u00 * dx + u01 * dy, u10 * dx + u11 * dy
-                    if z1 * z1 + z2 * z2 > reached:
+                    squared = z1 * z1 + z2 * z2
+                    if squared > reached:
                         continue
-                    out = _outside_z(z1, z2, u00, u01, u10, u11)
-                    if out > grow:
-                        continue
-                    own = min(max(0.5 - out, 0.0), 1.0)  # its predicted coverage of the pixel
+                    own = 1.0  # its predicted coverage of the pixel
+                    if squared >= inside[i] and squared >= sure:
+                        out = _outside_z(z1, z2, u00, u01, u10, u11)
+                        if out > grow:
+                            continue
+                        own = min(max(0.5 - out, 0.0), 1.0)
                     others = 0.0  # the most any neighbour covers it
                     for q in range(k):
                         j = near[q]
                         uj = unit[j]
                         ex, ey = x - c[j, 0], y - c[j, 1]
                         w1, w2 = uj[0, 0] * ex + uj[0, 1] * ey, uj[1, 0] * ex + uj[1, 1] * ey
-                        if w1 * w1 + w2 * w2 > covering[j]:
+                        squared = w1 * w1 + w2 * w2
+                        if squared > covering[j]:
                             continue  # over ½ px outside its ellipse: it covers none
+                        if squared < inside[j]:
+                            others = 1.0
+                            break
                         theirs = 0.5 - _outside_z(w1, w2, uj[0, 0], uj[0, 1], uj[1, 0], uj[1, 1])
                         others = max(others, min(theirs, 1.0))
                     cut += min(own, others)
@@ -446,6 +470,8 @@ def _refine(frame, weights, centres, unit, semi, active, half, iterations, reach
                     s0 += v
                     sx += v * dx
                     sy += v * dy
+                    if not last:  # the moments and peak are the last iteration's
+                        continue
                     sxx += v * dx * dx
                     syy += v * dy * dy
                     sxy += v * dx * dy
@@ -468,7 +494,11 @@ def _refine(frame, weights, centres, unit, semi, active, half, iterations, reach
                 else:
                     moments[i, 0, 0] = moments[i, 1, 1] = -1.0 / 12.0
         c = new
-    return c, total, peak, moments, shared
+    area = np.zeros(m)
+    for i in range(m):
+        if peak[i] > 0:
+            area[i] = total[i] / peak[i]
+    return c, area, peak, moments, shared
 
 
 def fit_overlapping_pair(frame: np.ndarray, centres: np.ndarray, shapes: np.ndarray, *,
@@ -485,24 +515,33 @@ def fit_overlapping_pair(frame: np.ndarray, centres: np.ndarray, shapes: np.ndar
     ellipse 5 parameters (centre and the Cholesky factor of its quadratic form), from
     ``centres`` (2, 2) and ``shapes`` (2, 2, 2). Pixels more than 3 px outside both starting
     ellipses are left out (other stickers)."""
-    h, w = frame.shape[:2]
-    reach = ellipse_frames(np.asarray(shapes, dtype=np.float64))[1].max() + 4
-    x0, y0 = (np.floor(centres.min(axis=0) - reach)).astype(int).clip(0)
-    x1 = int(min(np.ceil(centres[:, 0].max() + reach) + 1, w))
-    y1 = int(min(np.ceil(centres[:, 1].max() + reach) + 1, h))
-    if x1 - x0 < 3 or y1 - y0 < 3:  # off the image
-        return centres, shapes, np.inf
-    theta = np.concatenate([_ellipse_parameters(c, s) for c, s in zip(centres, shapes,
-                                                                       strict=True)])
-    px, py, observed = _pair_pixels(np.ascontiguousarray(frame), x0, y0, x1, y1,
-                                    np.asarray(weights, dtype=np.float64), theta)
-    if len(observed) == 0:
-        return centres, shapes, np.inf
+    return _fit_pair(np.ascontiguousarray(frame), np.asarray(centres, dtype=np.float64),
+                     np.asarray(shapes, dtype=np.float64), np.asarray(weights, dtype=np.float64),
+                     iterations)
 
+
+@numba.njit(cache=True, nogil=True)
+def _fit_pair(frame, centres, shapes, weights, iterations):
+    """:func:`fit_overlapping_pair` (see there), compiled: its pixels, the fit and back."""
+    h, w = frame.shape[0], frame.shape[1]
+    reach = ellipse_frames(shapes)[1].max() + 4
+    x0 = max(int(math.floor(min(centres[0, 0], centres[1, 0]) - reach)), 0)
+    y0 = max(int(math.floor(min(centres[0, 1], centres[1, 1]) - reach)), 0)
+    x1 = int(min(math.ceil(max(centres[0, 0], centres[1, 0]) + reach) + 1, w))
+    y1 = int(min(math.ceil(max(centres[0, 1], centres[1, 1]) + reach) + 1, h))
+    theta = np.concatenate((_ellipse_parameters(centres[0], shapes[0]),
+                            _ellipse_parameters(centres[1], shapes[1])))
+    if x1 - x0 < 3 or y1 - y0 < 3 or not np.isfinite(theta).all():  # off the image
+        return centres.copy(), shapes.copy(), np.inf
+    px, py, observed = _pair_pixels(frame, x0, y0, x1, y1, weights, theta)
+    if len(observed) == 0:
+        return centres.copy(), shapes.copy(), np.inf
     theta, error = _fit_union(px, py, observed, theta, iterations)
-    found = np.array([theta[:2], theta[5:7]])
-    fitted_shapes = np.array([_ellipse_shape(theta[:5]), _ellipse_shape(theta[5:])])
-    return found, fitted_shapes, math.sqrt(error / len(observed))
+    found = np.zeros((2, 2))
+    found[0], found[1] = theta[:2], theta[5:7]
+    fitted = np.zeros((2, 2, 2))
+    fitted[0], fitted[1] = _ellipse_shape(theta[:5]), _ellipse_shape(theta[5:])
+    return found, fitted, math.sqrt(error / len(observed))
 
 
 @numba.njit(cache=True, nogil=True)
@@ -589,12 +628,10 @@ def _fit_union(px, py, observed, theta, iterations):
     model = np.maximum(own0, own1)  # = _union, its two halves kept for the Jacobian
     error = ((model - observed) ** 2).sum()
     damping = 1e-3
-    jacobian = np.zeros((10, len(px)))
     for _ in range(iterations):
         before = error
-        _jacobian(px, py, theta, steps, own0, own1, far0, far1, model, jacobian)
-        normal = jacobian @ jacobian.T
-        gradient = jacobian @ (observed - model)
+        normal, gradient = _normal_equations(px, py, theta, steps, own0, own1, far0, far1,
+                                             model, observed)
         for _ in range(5):
             damped = normal.copy()
             for p in range(10):
@@ -617,42 +654,56 @@ def _fit_union(px, py, observed, theta, iterations):
 
 
 @numba.njit(cache=True, nogil=True)
-def _jacobian(px, py, theta, steps, own0, own1, far0, far1, model, jacobian):
-    """Fill ``jacobian`` (10, N) with the forward differences of the model of
-    :func:`_fit_union` (the ``model`` (N,), the larger of the ellipses' coverages ``own0``,
-    ``own1`` (N,), from their distances outside ``far0``, ``far1`` (N,) px) over the
-    parameters ``theta`` (10,) moved by ``steps`` (10,). A pixel
-    more than ¼ px beyond an ellipse's soft edge (its coverage 0 or 1 and staying so over
-    steps that move the edge by hundredths of a px) has zero differences for that ellipse's
-    parameters: only about one pixel in ten is computed, to the same values (the same
-    tracks to the bit on 56 sessions)."""
-    moved = np.zeros(5)
+def _normal_equations(px, py, theta, steps, own0, own1, far0, far1, model, observed):
+    """Jᵀ J (10, 10) and Jᵀ (observed − model) (10,) of the forward differences J (N, 10)
+    of the model of :func:`_fit_union` (the ``model`` (N,), the larger of the ellipses'
+    coverages ``own0``, ``own1`` (N,), from their distances outside ``far0``, ``far1`` (N,)
+    px) over the parameters ``theta`` (10,) moved by ``steps`` (10,). A pixel more than ¼ px
+    beyond an ellipse's soft edge (its coverage 0 or 1 and staying so over steps that move
+    the edge by hundredths of a px) has zero differences for that ellipse's parameters: only
+    about one pixel in ten adds to the sums."""
+    normal, gradient = np.zeros((10, 10)), np.zeros(10)
+    row, moved = np.zeros(10), np.zeros(5)
     for n in range(len(px)):
-        for first in (0, 5):
+        near0, near1 = -0.75 <= far0[n] <= 0.75, -0.75 <= far1[n] <= 0.75
+        if not (near0 or near1):
+            continue
+        lo, hi = (0 if near0 else 5), (10 if near1 else 5)
+        for p in range(lo, hi):
+            first = 0 if p < 5 else 5
             other = own1[n] if first == 0 else own0[n]
-            d = far0[n] if first == 0 else far1[n]
-            if d > 0.75 or d < -0.75:
-                for p in range(first, first + 5):
-                    jacobian[p, n] = 0.0
-                continue
-            for p in range(first, first + 5):
-                for q in range(5):
-                    moved[q] = theta[first + q]
-                moved[p - first] = theta[p] + steps[p]
-                out = _outside(px[n], py[n], moved[0], moved[1], moved[2], moved[3], 0.0,
-                               moved[4])
-                cover = min(max(0.5 - out, 0.0), 1.0)
-                jacobian[p, n] = (max(cover, other) - model[n]) / steps[p]
+            for q in range(5):
+                moved[q] = theta[first + q]
+            moved[p - first] = theta[p] + steps[p]
+            out = _outside(px[n], py[n], moved[0], moved[1], moved[2], moved[3], 0.0, moved[4])
+            cover = min(max(0.5 - out, 0.0), 1.0)
+            row[p] = (max(cover, other) - model[n]) / steps[p]
+        residual = observed[n] - model[n]
+        for p in range(lo, hi):
+            gradient[p] += row[p] * residual
+            for q in range(lo, hi):
+                normal[p, q] += row[p] * row[q]
+    return normal, gradient
 
 
+@numba.njit(cache=True, nogil=True)
 def _ellipse_parameters(centre: np.ndarray, shape: np.ndarray) -> np.ndarray:
     """(5,): centre x, y and the Cholesky factor (l11, l21, l22) of Q, the ellipse being
-    {p : (p − c)ᵀ Q (p − c) <= 1}, Q = (4 · shape)⁻¹."""
-    factor = np.linalg.cholesky(np.linalg.inv(4.0 * np.asarray(shape)))
-    return np.array([centre[0], centre[1], factor[0, 0], factor[1, 0], factor[1, 1]])
+    {p : (p − c)ᵀ Q (p − c) <= 1}, Q = (4 · shape)⁻¹ (NaN where ``shape`` (2, 2) px² is not
+    positive definite)."""
+    a, b, d = shape[0, 0], shape[1, 0], shape[1, 1]
+    det = 4.0 * (a * d - b * b)
+    q00, q10, q11 = d / det, -b / det, a / det
+    l11 = math.sqrt(q00) if q00 > 0 and det > 0 else np.nan
+    l21 = q10 / l11
+    rest = q11 - l21 * l21
+    return np.array([centre[0], centre[1], l11, l21, math.sqrt(rest) if rest > 0 else np.nan])
 
 
+@numba.njit(cache=True, nogil=True)
 def _ellipse_shape(parameters: np.ndarray) -> np.ndarray:
     """(2, 2) px²: the second moments of the ellipse of :func:`_ellipse_parameters`."""
-    factor = np.array([[parameters[2], 0.0], [parameters[3], parameters[4]]])
-    return np.linalg.inv(factor @ factor.T) / 4.0
+    l11, l21, l22 = parameters[2], parameters[3], parameters[4]
+    p00, p10, p11 = l11 * l11, l11 * l21, l21 * l21 + l22 * l22  # L Lᵀ = Q
+    det = 4.0 * (p00 * p11 - p10 * p10)
+    return np.array([[p11 / det, -p10 / det], [-p10 / det, p00 / det]])

@@ -119,6 +119,7 @@ RELABEL_BELOW = 10  # fewer found: labelled afresh from blobs with merged pairs 
 DOUBLE_AREA = 0.7  # a blob under this × the median area is one sticker, not two merged
 ROW_HOLD = (2.0, 0.15)  # an outer upper marker's offset from a tracked neighbour kept: radii, share
 LEVEL_DEG = 1.0  # corners level within this (degrees): the image's axes are the mouth's
+_LEVEL_SLOPE = float(np.tan(np.radians(LEVEL_DEG)))
 PRESSED_SKIP = 30  # frames a lost pair fitted too close to tell apart is left unfitted
 PRESSED_AREA = 0.7  # inner pairs pressed together: each showing this × its usual area
 # the outer contour in a partial view, × the mouth's width: a Cupid's bow puts the upper
@@ -162,8 +163,16 @@ def label_markers(centres: np.ndarray) -> np.ndarray:
         raise ValueError(f"label_markers needs (16, 2) centres, got {centres.shape}")
     centres = _levelled(centres)
     outer = _outer_contour(centres)
-    inner = np.setdiff1d(np.arange(N_MARKERS), outer)
+    inner = _others(N_MARKERS, outer)
     return np.concatenate([_contour_order(centres, outer), _contour_order(centres, inner)])
+
+
+def _others(count: int, members: np.ndarray) -> np.ndarray:
+    """The indices 0 … ``count`` − 1 not among ``members`` (ascending; np.setdiff1d, without
+    its sorting)."""
+    rest = np.ones(count, dtype=bool)
+    rest[members] = False
+    return np.flatnonzero(rest)
 
 
 def _outer_contour(levelled: np.ndarray) -> np.ndarray:
@@ -211,7 +220,7 @@ def label_partial(centres: np.ndarray, radius: float) -> tuple | None:
         raise ValueError(f"label_partial needs (12..15, 2) centres, got {centres.shape}")
     mean, (points, turn) = centres.mean(axis=0), _levelled_turn(centres)
     outer = _contour_order(points, _outer_contour(points))
-    inner = np.setdiff1d(np.arange(k), outer)
+    inner = _others(k, outer)
     o = points[outer]  # (8, 2) the outer contour in SPEC order
     width = o[4, 0] - o[0, 0]
     columns = ((1, 7), (2, 6), (3, 5))  # on a contour: upper and lower of each, left to right
@@ -326,7 +335,7 @@ def _levelling(left: np.ndarray, right: np.ndarray) -> np.ndarray:
     image's axes, as the checks were tuned)."""
     dx, dy = right - left
     length = np.hypot(dx, dy)
-    if not length > 1e-9 or (dx > 0 and abs(dy) <= np.tan(np.radians(LEVEL_DEG)) * dx):
+    if not length > 1e-9 or (dx > 0 and abs(dy) <= _LEVEL_SLOPE * dx):
         return np.eye(2)
     c, s = dx / length, dy / length
     return np.array([[c, -s], [s, c]])
@@ -521,7 +530,7 @@ class _Tracker:
             mean = h.mean(axis=0)
             _, sv, vt = np.linalg.svd(h - mean, full_matrices=False)
             k = min(4, len(h) - 1)
-            self._model = (mean, vt[:k].T * (sv[:k] / np.sqrt(len(h))))
+            self._model = (mean, np.ascontiguousarray(vt[:k].T * (sv[:k] / np.sqrt(len(h)))))
             self._model_age = 0
         self._model_age += 1
         return self._model
@@ -647,7 +656,8 @@ class _Tracker:
             pair = [a, b]
             centres, shapes, residual = fit_overlapping_pair(
                 frame, points[pair], self.shapes[pair], weights=self.weights)
-            areas = np.pi * 4.0 * np.sqrt(np.abs(np.linalg.det(shapes)))
+            areas = np.pi * 4.0 * np.sqrt(np.abs(shapes[:, 0, 0] * shapes[:, 1, 1]
+                                                 - shapes[:, 0, 1] * shapes[:, 1, 0]))
             if (residual < 0.3 and np.all(np.linalg.norm(centres - points[pair], axis=1) < 3.0)
                     and np.all((areas > 0.6 * self.ref_area[pair])
                                & (areas < 1.6 * self.ref_area[pair]))):
@@ -726,6 +736,8 @@ class _Tracker:
         ellipses, at ``est`` and ``pred`` (16, 2) px, overlap by more than a fifth of their
         sizes): one colour, the two show as one blob, and the found one's centre is pulled
         towards the other (the corner pairs, closed lips)."""
+        if ok.all():
+            return np.zeros(N_MARKERS, dtype=bool)
         semi = ellipse_frames(self.shapes)[1]  # (16,) px
         d = np.linalg.norm(est[:, None] - pred[None], axis=-1)  # found j to lost k
         over = (d < OVERLAP_FRACTION * (semi[:, None] + semi[None])) & ok[:, None] & ~ok[None]
@@ -828,11 +840,13 @@ class _Tracker:
         c = blobs.centres
         if len(c) == 0:
             return drop
+        corners = [(m, t) for m, t in ((0, 8), (8, 0), (4, 12), (12, 4)) if ok[m] and not ok[t]]
+        if not corners:
+            return drop
         owner = _holders(c, est, ok, 1.5 * self.radius)
-        for mine, theirs in ((0, 8), (8, 0), (4, 12), (12, 4)):
-            if ok[mine] and not ok[theirs]:
-                j, _ = _own_sticker_back(self.anchor, self.radius, mine, theirs, est, c)
-                drop[mine] = j >= 0 and owner[j] == -1
+        for mine, theirs in corners:
+            j, _ = _own_sticker_back(self.anchor, self.radius, mine, theirs, est, c)
+            drop[mine] = j >= 0 and owner[j] == -1
         return drop
 
 
@@ -998,56 +1012,96 @@ class _Tracker:
 
     def _align(self, pred: np.ndarray, seen: np.ndarray, blobs: Blobs) -> np.ndarray:
         """Predictions moved by the affine map that best takes them onto this frame's blobs,
-        then, where it fits those better, the mouth's shape model (:meth:`_shape_to_blobs`).
-
-        Iterated closest points: optimal assignment (squared distance, gated) of predicted
-        markers to blob centres, then a robust (Cauchy-weighted) least-squares affine fit of
-        the matched predictions onto their blobs, a few times. This absorbs what constant
-        velocity misses (the jaw starting to open, the head shaking the helmet)."""
+        then, where it fits those better, the mouth's shape model (:func:`_aligned`)."""
         if len(blobs.centres) < 4:
             return pred
-        current = pred
-        scale = max(0.25 * self.spacing, 1.0)
-        for _ in range(3):
-            rows, cols, residual = _matches(current, blobs.centres,
-                                            2.0 * self.spacing + self.gate)
-            if len(rows) < 4:
-                return current
-            w = 1.0 / (1.0 + (residual / scale) ** 2) * np.where(seen[rows], 1.0, 0.3)
-            linear, shift, determined = _weighted_affine(pred[rows], blobs.centres[cols], w)
-            if not determined:
-                return current
-            current = pred @ linear + shift
-        return self._shape_to_blobs(current, blobs)
-
-    def _shape_to_blobs(self, current: np.ndarray, blobs: Blobs) -> np.ndarray:
-        """``current`` (16, 2) px replaced by the mouth's shape model (mean + modes, shifted:
-        :meth:`_shape_model`) fitted to the blobs the markers match (optimal assignment within
-        half the marker spacing, robust ridge fit, twice) when that fits the matched blobs
-        better (median distance): the jaw and the inner lips move apart from the rest, which
-        the model learned from the full views holds and one affine map does not."""
         model = self._shape_model()
-        if model is None:
+        mean, basis = model if model is not None else (np.zeros(0), np.zeros((0, 0)))
+        return _aligned(pred, seen, blobs.centres, self.spacing, self.gate, mean, basis)
+
+
+@numba.njit(cache=True, nogil=True)
+def _aligned(pred: np.ndarray, seen: np.ndarray, centres: np.ndarray, spacing: float,
+             gate: float, mean: np.ndarray, basis: np.ndarray) -> np.ndarray:
+    """(16, 2) px: the predictions ``pred`` (16, 2) px (``seen`` (16,) the markers tracked in
+    the last frame) moved onto the blob ``centres`` (N, 2) px, N >= 4.
+
+    Iterated closest points: optimal assignment (squared distance, gated) of predicted
+    markers to blob centres, then a robust (Cauchy-weighted) least-squares affine fit of
+    the matched predictions onto their blobs, three times. This absorbs what constant
+    velocity misses (the jaw starting to open, the head shaking the helmet). Then, given the
+    mouth's shape model (``mean`` (32,) px and ``basis`` (32, k): :meth:`_Tracker._shape_model`;
+    empty: none yet), the model shifted and fitted to the blobs the markers match (optimal
+    assignment within half the marker spacing ``spacing`` px, robust ridge fit, twice) when
+    that fits the matched blobs better (median distance): the jaw and the inner lips move
+    apart from the rest, which the model learned from the full views holds and one affine
+    map does not. ``gate`` px: how far a tracked marker may move."""
+    current = pred
+    scale = max(0.25 * spacing, 1.0)
+    for _ in range(3):
+        rows, cols, residual = _matches(current, centres, 2.0 * spacing + gate)
+        if len(rows) < 4:
             return current
-        mean, basis = model
-        k = basis.shape[1]
-        radius, scale = 0.5 * self.spacing, max(0.25 * self.spacing, 1.0)
-        rows, cols, residual = _matches(current, blobs.centres, radius)
+        w = 1.0 / (1.0 + (residual / scale) ** 2)
+        for n in range(len(rows)):
+            if not seen[rows[n]]:
+                w[n] *= 0.3
+        linear, shift, determined = _weighted_affine(pred[rows], centres[cols], w)
+        if not determined:
+            return current
+        current = pred @ linear + shift
+    if len(mean) == 0:
+        return current
+    radius = 0.5 * spacing
+    rows, cols, residual = _matches(current, centres, radius)
+    if len(rows) < 8:
+        return current
+    before = _median_of(residual)
+    fitted = current
+    for _ in range(2):
+        fitted = _shape_fit(mean, basis, rows, centres[cols],
+                            1.0 / (1.0 + (residual / scale) ** 2))
+        rows, cols, residual = _matches(fitted, centres, radius)
         if len(rows) < 8:
             return current
-        before, fitted = float(_median(residual)), current
-        ridge = np.diag(np.r_[np.ones(k), np.zeros(2)])
-        for _ in range(2):
-            w = np.repeat(1.0 / (1.0 + (residual / scale) ** 2), 2)
-            obs = np.stack([2 * rows, 2 * rows + 1], axis=1).ravel()
-            a = np.hstack([basis[obs], np.tile(np.eye(2), (len(rows), 1))])
-            b = blobs.centres[cols].ravel() - mean[obs]
-            x = np.linalg.solve(a.T @ (a * w[:, None]) + ridge, a.T @ (b * w))
-            fitted = (mean + basis @ x[:k]).reshape(N_MARKERS, 2) + x[k:]
-            rows, cols, residual = _matches(fitted, blobs.centres, radius)
-            if len(rows) < 8:
-                return current
-        return fitted if _median(residual) < before else current
+    return fitted if _median_of(residual) < before else current
+
+
+@numba.njit(cache=True, nogil=True)
+def _median_of(values: np.ndarray) -> float:
+    """The median of ``values`` (N,), N >= 1 (as :func:`_median`)."""
+    ordered = np.sort(values)
+    n = len(ordered)
+    return 0.5 * (ordered[(n - 1) // 2] + ordered[n // 2])
+
+
+@numba.njit(cache=True, nogil=True)
+def _shape_fit(mean: np.ndarray, basis: np.ndarray, rows: np.ndarray, blobs: np.ndarray,
+               w: np.ndarray) -> np.ndarray:
+    """(16, 2) px: the shape model (``mean`` (32,) px, ``basis`` (32, k) px per unit of its k
+    modes) shifted by t, its coefficients c and t the weighted (``w`` (R,)) ridge least
+    squares (the modes' coefficients only, unit penalty) taking markers ``rows`` (R,) to
+    the ``blobs`` (R, 2) px they match."""
+    k = basis.shape[1]
+    normal, rhs = np.zeros((k + 2, k + 2)), np.zeros(k + 2)
+    column = np.zeros(k + 2)
+    for n in range(len(rows)):
+        for axis in range(2):
+            o = 2 * rows[n] + axis
+            column[:k] = basis[o]
+            column[k], column[k + 1] = 1.0 - axis, float(axis)
+            target = blobs[n, axis] - mean[o]
+            for i in range(k + 2):
+                rhs[i] += w[n] * column[i] * target
+                for j in range(k + 2):
+                    normal[i, j] += w[n] * column[i] * column[j]
+    for i in range(k):
+        normal[i, i] += 1.0
+    x = np.linalg.solve(normal, rhs)
+    fitted = (mean + basis @ x[:k]).reshape(N_MARKERS, 2)
+    fitted[:, 0] += x[k]
+    fitted[:, 1] += x[k + 1]
+    return fitted
 
 
 # Pairs (a, b) of marker indices where a must lie above b (smaller y) and (c, d) where c must
@@ -1209,13 +1263,89 @@ def _holders(centres: np.ndarray, est: np.ndarray, ok: np.ndarray, reach: float)
     return np.where(d.min(axis=1) < reach, d.argmin(axis=1), -1)
 
 
+@numba.njit(cache=True, nogil=True)
 def _matches(points: np.ndarray, centres: np.ndarray, radius: float):
     """Optimal assignment of ``points`` (P, 2) to blob ``centres`` (N, 2) px by squared
     distance, pairs farther than ``radius`` px left out: (rows, cols, distances px)."""
     d, cost = _gated_distances(points, centres, radius)
-    rows, cols = linear_sum_assignment(cost)
-    good = cost[rows, cols] < _FAR
-    return rows[good], cols[good], d[rows[good], cols[good]]
+    rows, cols = _assignment(cost)
+    good = np.zeros(len(rows), dtype=np.bool_)
+    for k in range(len(rows)):
+        good[k] = cost[rows[k], cols[k]] < _FAR
+    rows, cols = rows[good], cols[good]
+    distances = np.zeros(len(rows))
+    for k in range(len(rows)):
+        distances[k] = d[rows[k], cols[k]]
+    return rows, cols, distances
+
+
+@numba.njit(cache=True, nogil=True)
+def _assignment(cost):
+    """Rows, cols of the minimum-cost assignment of the rows or columns of ``cost`` (R, C)
+    (whichever are fewer, each to one of the others): the shortest augmenting path
+    algorithm (Crouse 2016) as scipy.optimize.linear_sum_assignment runs it, with its
+    tie-breaking, so the same pairs; rows ascending."""
+    nr, nc = cost.shape
+    transpose = nc < nr
+    c = np.ascontiguousarray(cost.T) if transpose else cost
+    if transpose:
+        nr, nc = nc, nr
+    u, v = np.zeros(nr), np.zeros(nc)
+    shortest = np.full(nc, np.inf)
+    path, row4col = np.full(nc, -1), np.full(nc, -1)
+    col4row = np.full(nr, -1)
+    seen_rows, seen_cols = np.zeros(nr, dtype=np.bool_), np.zeros(nc, dtype=np.bool_)
+    remaining = np.zeros(nc, dtype=np.int64)
+    for current in range(nr):
+        low = 0.0
+        left = nc
+        for it in range(nc):
+            remaining[it] = nc - it - 1
+        seen_rows[:] = False
+        seen_cols[:] = False
+        shortest[:] = np.inf
+        sink, i = -1, current
+        while sink == -1:
+            index, lowest = -1, np.inf
+            seen_rows[i] = True
+            for it in range(left):
+                j = remaining[it]
+                r = low + c[i, j] - u[i] - v[j]
+                if r < shortest[j]:
+                    path[j] = i
+                    shortest[j] = r
+                if shortest[j] < lowest or (shortest[j] == lowest and row4col[j] == -1):
+                    lowest = shortest[j]
+                    index = it
+            low = lowest
+            if low == np.inf:
+                return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+            j = remaining[index]
+            if row4col[j] == -1:
+                sink = j
+            else:
+                i = row4col[j]
+            seen_cols[j] = True
+            left -= 1
+            remaining[index] = remaining[left]
+        u[current] += low
+        for i in range(nr):
+            if seen_rows[i] and i != current:
+                u[i] += low - shortest[col4row[i]]
+        for j in range(nc):
+            if seen_cols[j]:
+                v[j] -= low - shortest[j]
+        j = sink
+        while True:
+            i = path[j]
+            row4col[j] = i
+            col4row[i], j = j, col4row[i]
+            if i == current:
+                break
+    if transpose:
+        order = np.argsort(col4row)
+        return col4row[order], order
+    return np.arange(nr), col4row
 
 
 @numba.njit(cache=True, nogil=True)
@@ -1262,6 +1392,8 @@ def _median(values: np.ndarray, axis: int = 0):
     """The median along ``axis`` (np.median, ~10 times faster for the tracker's few values)."""
     ordered = np.sort(values, axis=axis)
     n = ordered.shape[axis]
+    if axis == 0:
+        return 0.5 * (ordered[(n - 1) // 2] + ordered[n // 2])
     return 0.5 * (np.take(ordered, (n - 1) // 2, axis=axis) + np.take(ordered, n // 2,
                                                                         axis=axis))
 
@@ -1444,7 +1576,7 @@ def _split_merged_pairs(frame: np.ndarray, blobs: Blobs, cfg: TrackConfig) -> Bl
     if len(fitted) < missing:
         return None
     doubles = sorted(fitted, key=lambda j: -fitted[j][1])[:missing]
-    single = np.setdiff1d(np.arange(len(areas)), doubles)
+    single = _others(len(areas), doubles)
     split = Blobs(centres=np.vstack([centres[single], *(fitted[j][0] for j in doubles)]),
                   areas=np.r_[areas[single], np.repeat(areas[doubles] / 2.0, 2)])
     labels = np.argsort(label_markers(split.centres))[len(single):].reshape(-1, 2)

@@ -104,7 +104,7 @@ def test_the_shapes_of_two_overlapping_stickers_are_fitted_from_their_outline():
     # nothing to fit (no sticker there, off the image): the start back, an infinite residual
     for where in (start + 100.0, start - 100.0, start + [0.0, 200.0]):
         back, same, residual = st.fit_overlapping_pair(image, where, discs, weights=weights)
-        assert residual == np.inf and np.array_equal(back, where) and same is discs
+        assert residual == np.inf and np.array_equal(back, where) and np.array_equal(same, discs)
 
 
 @pytest.mark.parametrize("cfg", [TrackConfig(), TrackConfig(marker_colour="red", hue_tolerance=20),
@@ -171,9 +171,10 @@ def test_whole_frame_detection_is_the_full_resolution_one():
     np.testing.assert_allclose(centres, own_centres + (20, 30), atol=1e-12)
 
 
-def test_the_pair_fits_jacobian_is_the_dense_forward_differences():
-    """The Jacobian computed only near the ellipses' edges equals forward differences of the
-    union's coverage over every pixel and parameter, exactly (zeros included)."""
+def test_the_pair_fits_normal_equations_are_those_of_the_dense_forward_differences():
+    """The normal equations summed only over pixels near the ellipses' edges are those of
+    the forward differences of the union's coverage over every pixel and parameter (to
+    rounding), and most pixels are left out."""
     centres = np.array([[30.4, 30.7], [41.2, 33.1]])
     shapes = np.array([_ellipse_shape(13, 5, 0.6), _ellipse_shape(5, 9, 0.1)])
     theta = np.concatenate([st._ellipse_parameters(c, s) for c, s in zip(centres, shapes,
@@ -191,9 +192,12 @@ def test_the_pair_fits_jacobian_is_the_dense_forward_differences():
         other = own[1] if p < 5 else own[0]
         dense[p] = (np.maximum(st._coverage(px, py, moved, 5 * (p // 5)), other) - model) \
             / steps[p]
-    sparse = np.full((10, len(px)), np.nan)
-    st._jacobian(px, py, theta, steps, own0, own1, far0, far1, model, sparse)
-    assert np.array_equal(sparse, dense) and 0 < (dense != 0).any(axis=0).mean() < 0.1
+    observed = np.clip(model + np.random.default_rng(3).normal(0, 0.1, len(px)), 0, 1)
+    normal, gradient = st._normal_equations(px, py, theta, steps, own0, own1, far0, far1,
+                                            model, observed)
+    np.testing.assert_allclose(normal, dense @ dense.T, rtol=1e-12, atol=1e-9)
+    np.testing.assert_allclose(gradient, dense @ (observed - model), rtol=1e-12, atol=1e-9)
+    assert 0 < (dense != 0).any(axis=0).mean() < 0.1
 
 
 def test_compiled_kernels_stay_inside_the_image():

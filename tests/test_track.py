@@ -1078,3 +1078,23 @@ def test_eval_rejects_bad_truth(run, tmp_path):
     truth.write_text(json.dumps({"format": "lipanim.keys", "version": 1}))
     result = run("eval", tracks, "--truth", truth)
     assert result.exit_code == 2 and "expected 'lipanim.truth'" in result.stderr
+
+
+def test_the_compiled_assignment_pairs_as_scipys_does():
+    """The tracker's compiled assignment (inside its compiled alignment) gives the pairs of
+    scipy.optimize.linear_sum_assignment on gated distance costs, square and rectangular
+    either way, ties included (its tie-breaking ported with it)."""
+    from scipy.optimize import linear_sum_assignment
+
+    rng = np.random.default_rng(0)
+    for trial in range(3000):
+        p, n = rng.integers(1, 22, 2)
+        points, centres = rng.uniform(0, 100, (p, 2)), rng.uniform(0, 100, (n, 2))
+        if trial % 3 == 0:  # most near their own
+            m = min(p, n)
+            centres[:m] = points[:m] + rng.normal(0, 3, (m, 2))
+        _, cost = tr._gated_distances(points, centres, rng.uniform(5, 60))
+        if trial % 5 == 0:
+            cost = np.round(cost / 50) * 50
+        expected, got = linear_sum_assignment(cost), tr._assignment(cost)
+        assert np.array_equal(expected[0], got[0]) and np.array_equal(expected[1], got[1])
