@@ -598,7 +598,7 @@ def _coverage(px, py, theta, first, grow=0.0):
 @numba.njit(cache=True, nogil=True)
 def _covered(px, py, theta, first, grow=0.0):
     """(N,) :func:`_coverage` and (N,) px the distances outside the ellipse it comes from
-    (:func:`_outside`), kept for the Jacobian (:func:`_jacobian`)."""
+    (:func:`_outside`), kept for the Jacobian (:func:`_normal_equations`)."""
     out, distance = np.zeros(len(px)), np.zeros(len(px))
     for n in range(len(px)):
         d = _outside(px[n], py[n], theta[first], theta[first + 1], theta[first + 2],

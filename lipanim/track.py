@@ -23,8 +23,9 @@ Per frame:
    of the mouth learned online from frames that showed all 16, else the motion of its own
    lip since it was last seen); lips that would pass through each other stopped where they
    meet (:func:`_lips_apart`); then **align** all the
-   predictions to the blobs by iterated closest points (optimal assignment with
-   ``linear_sum_assignment`` within a gate, then a robust affine fit), which absorbs the
+   predictions to the blobs by iterated closest points (optimal assignment within a gate:
+   scipy's ``linear_sum_assignment`` compiled, :func:`_assignment`; then a robust affine
+   fit; all in :func:`_aligned`), which absorbs the
    accelerations constant velocity misses (the jaw snapping open), then, where it matches
    the blobs better, the shape model fitted to them (the jaw and the inner lips moving
    apart from the rest, which one affine map cannot follow).
