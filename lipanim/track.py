@@ -1050,7 +1050,10 @@ def _aligned(pred: np.ndarray, seen: np.ndarray, centres: np.ndarray, spacing: f
         linear, shift, determined = _weighted_affine(pred[rows], centres[cols], w)
         if not determined:
             return current
-        current = pred @ linear + shift
+        current = np.zeros_like(pred)
+        for n in range(len(pred)):
+            for j in range(2):
+                current[n, j] = pred[n, 0] * linear[0, j] + pred[n, 1] * linear[1, j] + shift[j]
     if len(mean) == 0:
         return current
     radius = 0.5 * spacing
@@ -1098,11 +1101,41 @@ def _shape_fit(mean: np.ndarray, basis: np.ndarray, rows: np.ndarray, blobs: np.
                     normal[i, j] += w[n] * column[i] * column[j]
     for i in range(k):
         normal[i, i] += 1.0
-    x = np.linalg.solve(normal, rhs)
-    fitted = (mean + basis @ x[:k]).reshape(N_MARKERS, 2)
-    fitted[:, 0] += x[k]
-    fitted[:, 1] += x[k + 1]
+    x = _solve_small(normal, rhs)
+    fitted = np.zeros((N_MARKERS, 2))
+    for o in range(2 * N_MARKERS):
+        value = mean[o]
+        for i in range(k):
+            value += basis[o, i] * x[i]
+        fitted[o // 2, o % 2] = value + x[k + o % 2]
     return fitted
+
+
+@numba.njit(cache=True, nogil=True)
+def _solve_small(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """x (n,) with ``a`` (n, n) x = ``b`` (n,), by Gaussian elimination with partial pivoting
+    (a few unknowns: numba compiles this in a fraction of np.linalg.solve's time)."""
+    n = len(b)
+    m, x = a.copy(), b.copy()
+    for col in range(n):
+        pivot = col
+        for row in range(col + 1, n):
+            if abs(m[row, col]) > abs(m[pivot, col]):
+                pivot = row
+        if pivot != col:
+            for j in range(n):
+                m[col, j], m[pivot, j] = m[pivot, j], m[col, j]
+            x[col], x[pivot] = x[pivot], x[col]
+        for row in range(col + 1, n):
+            factor = m[row, col] / m[col, col]
+            for j in range(col, n):
+                m[row, j] -= factor * m[col, j]
+            x[row] -= factor * x[col]
+    for row in range(n - 1, -1, -1):
+        for j in range(row + 1, n):
+            x[row] -= m[row, j] * x[j]
+        x[row] /= m[row, row]
+    return x
 
 
 # Pairs (a, b) of marker indices where a must lie above b (smaller y) and (c, d) where c must
@@ -1886,16 +1919,19 @@ def summary_text(points: np.ndarray, confidence: np.ndarray) -> str:
 
 def prepare_kernels() -> None:
     """Compile (or load from the cache) the tracking kernels before the first frame, saying
-    so when that takes over 2 s (the first use after an install: 6-13 s; loading them from
+    so when that takes over 2 s (the first use after an install: 6-40 s; loading them from
     the cache takes ~0.4 s)."""
     notice = threading.Timer(2.0, log.info,
-                             ["compiling the tracking kernels (once per install, ~10 s)"])
+                             ["compiling the tracking kernels (once per install, up to ~40 s)"])
     notice.start()
     try:
         warm_up()
         square = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0], [1.0, 1.0]])
         _gated_distances(square, square, 1.0)
         _weighted_affine(square, square, np.ones(4))
+        ring = np.stack([np.cos(np.arange(N_MARKERS)), np.sin(np.arange(N_MARKERS))], axis=1)
+        _aligned(10.0 * ring, np.ones(N_MARKERS, dtype=bool), 10.0 * ring, 1.0, 1.0,
+                 np.zeros(2 * N_MARKERS), np.zeros((2 * N_MARKERS, 1)))
         _plausible(np.zeros((N_MARKERS, 2)), np.ones(N_MARKERS, dtype=bool),
                    np.zeros((N_MARKERS, 2)), 1.0)
     finally:

@@ -1098,3 +1098,17 @@ def test_the_compiled_assignment_pairs_as_scipys_does():
             cost = np.round(cost / 50) * 50
         expected, got = linear_sum_assignment(cost), tr._assignment(cost)
         assert np.array_equal(expected[0], got[0]) and np.array_equal(expected[1], got[1])
+
+
+def test_the_small_solver_solves_as_lapack_does():
+    """The shape fit's compiled solver (a few unknowns) agrees with np.linalg.solve on
+    well- and ill-conditioned ridge systems, to rounding."""
+    rng = np.random.default_rng(1)
+    for n in (1, 3, 6):
+        for scale in (1.0, 1e-6):
+            a = rng.normal(size=(n, n)) * np.geomspace(1, scale, n)
+            system = a @ a.T + np.diag(np.r_[np.ones(n - 1), 0.0]) + 1e-9 * np.eye(n)
+            b = rng.normal(size=n)
+            expected = np.linalg.solve(system, b)
+            np.testing.assert_allclose(tr._solve_small(system, b), expected,
+                                       rtol=1e-6, atol=1e-9 * np.abs(expected).max())
