@@ -121,6 +121,8 @@ DOUBLE_AREA = 0.7  # a blob under this × the median area is one sticker, not tw
 ROW_HOLD = (2.0, 0.15)  # an outer upper marker's offset from a tracked neighbour kept: radii, share
 LEVEL_DEG = 1.0  # corners level within this (degrees): the image's axes are the mouth's
 _LEVEL_SLOPE = float(np.tan(np.radians(LEVEL_DEG)))
+_IDENTITY = np.eye(2)
+_IDENTITY.flags.writeable = False
 PRESSED_SKIP = 30  # frames a lost pair fitted too close to tell apart is left unfitted
 PRESSED_AREA = 0.7  # inner pairs pressed together: each showing this × its usual area
 # the outer contour in a partial view, × the mouth's width: a Cupid's bow puts the upper
@@ -180,8 +182,8 @@ def _outer_contour(levelled: np.ndarray) -> np.ndarray:
     """(8,) sorted indices of the outer contour's markers among ``levelled`` (N, 2) px, N ≥ 8
     (see :func:`label_markers`)."""
     q = (levelled - levelled.mean(axis=0)) / np.maximum(np.ptp(levelled, axis=0), 1e-9)
-    hull = list(cv2.convexHull(levelled.astype(np.float32), returnPoints=False).ravel())
-    rest = [i for i in np.argsort(-np.abs(q[:, 1])) if i not in hull]
+    hull = cv2.convexHull(levelled.astype(np.float32), returnPoints=False).ravel().tolist()
+    rest = [i for i in np.argsort(-np.abs(q[:, 1])).tolist() if i not in hull]
     while len(hull) < N_PER_CONTOUR:
         hull.append(rest.pop(0))
     if len(hull) > N_PER_CONTOUR:
@@ -337,7 +339,7 @@ def _levelling(left: np.ndarray, right: np.ndarray) -> np.ndarray:
     dx, dy = right - left
     length = np.hypot(dx, dy)
     if not length > 1e-9 or (dx > 0 and abs(dy) <= _LEVEL_SLOPE * dx):
-        return np.eye(2)
+        return _IDENTITY
     c, s = dx / length, dy / length
     return np.array([[c, -s], [s, c]])
 
@@ -359,6 +361,8 @@ def _levelled_turn(centres: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     turned = centres - centres.mean(axis=0)
     for _ in range(2):
         step = _levelling(turned[np.argmin(turned[:, 0])], turned[np.argmax(turned[:, 0])])
+        if step is _IDENTITY:  # level already
+            break
         turned, turn = turned @ step, turn @ step
     return turned, turn
 
@@ -380,24 +384,83 @@ def _contour_order(centres: np.ndarray, members: np.ndarray) -> np.ndarray:
 # Tracking
 
 
+@numba.njit(cache=True, nogil=True)
 def _map_point(src: np.ndarray, dst: np.ndarray, weights: np.ndarray,
                point: np.ndarray) -> np.ndarray:
     """``point`` (2,) moved by the weighted least-squares affine map taking src → dst (N, 2);
     a similarity when fewer than 3 points or they are collinear."""
-    root = np.sqrt(weights / weights.sum())[:, None]
+    w = weights / weights.sum()
     if len(src) >= 3:
-        a = np.hstack([src, np.ones((len(src), 1))]) * root
-        x, _, rank, sv = np.linalg.lstsq(a, dst * root, rcond=None)
-        if rank == 3 and sv[-1] > 1e-6 * sv[0]:
-            return np.array([point[0], point[1], 1.0]) @ x
+        linear, shift, determined = _weighted_affine(src, dst, w)
+        if determined:
+            return np.array([point[0] * linear[0, 0] + point[1] * linear[1, 0] + shift[0],
+                             point[0] * linear[0, 1] + point[1] * linear[1, 1] + shift[1]])
     zs = src[:, 0] + 1j * src[:, 1]
     zd = dst[:, 0] + 1j * dst[:, 1]
-    w = weights / weights.sum()
     ms, md = (w * zs).sum(), (w * zd).sum()
     den = (w * np.abs(zs - ms) ** 2).sum()
-    scale = (w * np.conj(zs - ms) * (zd - md)).sum() / den if den > 1e-12 else 1.0
+    scale = (w * np.conj(zs - ms) * (zd - md)).sum() / den if den > 1e-12 else 1.0 + 0j
     z = scale * (point[0] + 1j * point[1] - ms) + md
     return np.array([z.real, z.imag])
+
+
+@numba.njit(cache=True, nogil=True)
+def _shape_filled(pred: np.ndarray, seen: np.ndarray, mean: np.ndarray,
+                  basis: np.ndarray) -> np.ndarray:
+    """``pred`` (16, 2) px with the markers not ``seen`` (16,) where the mouth's shape model
+    (``mean`` (32,) px, ``basis`` (32, k)) fitted to the seen ones (ridge, unit penalty on
+    the k modes) puts them."""
+    k = basis.shape[1]
+    normal, rhs = np.zeros((k, k)), np.zeros(k)
+    for o in range(2 * N_MARKERS):
+        if not seen[o // 2]:
+            continue
+        target = pred[o // 2, o % 2] - mean[o]
+        for i in range(k):
+            rhs[i] += basis[o, i] * target
+            for j in range(k):
+                normal[i, j] += basis[o, i] * basis[o, j]
+    for i in range(k):
+        normal[i, i] += 1.0
+    coef = _solve_small(normal, rhs)
+    out = pred.copy()
+    for o in range(2 * N_MARKERS):
+        if not seen[o // 2]:
+            value = mean[o]
+            for i in range(k):
+                value += basis[o, i] * coef[i]
+            out[o // 2, o % 2] = value
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _from_anchors(pred: np.ndarray, seen: np.ndarray, anchors: np.ndarray,
+                  same_part: np.ndarray, sigma: float) -> np.ndarray:
+    """``pred`` (16, 2) px with each marker not ``seen`` (16,) moved from where it was last
+    seen as the markers seen now moved since then (``anchors`` (16, 16, 2) px: row j, every
+    marker where it was when j was last seen): as its own part of the lips (``same_part``
+    (16, 16) bool) did, its median; else by the affine map of the others, weighted by their
+    nearness then (Gaussian, ``sigma`` px; :func:`_map_point`); else where it was."""
+    out = pred.copy()
+    for j in range(N_MARKERS):
+        if seen[j]:
+            continue
+        anchor = anchors[j]
+        both = seen & np.isfinite(anchor[:, 0])
+        both[j] = False
+        group = np.flatnonzero(both & same_part[j])
+        others = np.flatnonzero(both)
+        if len(group) > 0:  # moved as the markers of its own part of the lips moved
+            for axis in range(2):
+                out[j, axis] = anchor[j, axis] + _median_of(pred[group, axis]
+                                                            - anchor[group, axis])
+        elif len(others) >= 2:
+            d2 = ((anchor[others] - anchor[j]) ** 2).sum(axis=1)
+            weights = np.exp(-d2 / (2 * sigma ** 2)) + 1e-6
+            out[j] = _map_point(anchor[others], pred[others], weights, anchor[j])
+        else:
+            out[j] = anchor[j]
+    return out
 
 
 class _Tracker:
@@ -431,6 +494,7 @@ class _Tracker:
         # image → the mouth's own axes (its corners level): the checks of which marker lies
         # above or left of which hold in those, for a camera rolled about its axis too
         self.level = _levelling(centres[0], centres[4])
+        self.upright = bool(np.array_equal(self.level, np.eye(2)))  # then the image's axes
         self.history = deque([centres.ravel()] if found.all() else [], maxlen=300)
         self._model, self._model_age = None, 0
         self._split_skip = False  # the last try at labelling with merged pairs split failed
@@ -445,47 +509,25 @@ class _Tracker:
         all 16 (mean + 4 principal modes, ridge fit), or, with too little history, a weighted
         affine map of the configuration when the marker was last seen. Then the lips are
         kept from passing through each other (:func:`_lips_apart`)."""
-        apart = _lips_apart(self._extrapolate() @ self.level,
-                            (self.pos - self.prev) @ self.level, slack=2.0 * self.radius)
-        return apart @ self.level.T
+        apart = _lips_apart(self._in_mouth(self._extrapolate()),
+                            self._in_mouth(self.pos - self.prev), 2.0 * self.radius)
+        return apart if self.upright else apart @ self.level.T
+
+    def _in_mouth(self, points: np.ndarray) -> np.ndarray:
+        """``points`` (N, 2) px in the mouth's own axes (``@ self.level``; themselves where
+        those are the image's)."""
+        return points if self.upright else points @ self.level
 
     def _extrapolate(self) -> np.ndarray:
         """Each marker's prediction on its own (see :meth:`predict`)."""
+        pred = _moved_on(self.pos, self.prev, _SAME_PART)
         seen = np.isfinite(self.pos[:, 0])
-        moving = seen & np.isfinite(self.prev[:, 0])
-        velocity = self.pos - self.prev  # NaN where either is unknown
-        pred = self.pos.copy()
-        pred[moving] += velocity[moving]
-        for j in np.flatnonzero(seen & ~moving):  # found again: moves as its part of the lips
-            group = moving & _SAME_PART[j]
-            if group.any():
-                pred[j] += _median(velocity[group], axis=0)
         if seen.all():
             return pred
         model = self._shape_model() if seen.sum() >= 4 else None
         if model is not None:
-            mean, basis = model
-            obs = np.repeat(seen, 2)
-            a = basis[obs]
-            coef = np.linalg.solve(a.T @ a + np.eye(a.shape[1]),
-                                   a.T @ (pred.ravel()[obs] - mean[obs]))
-            full = (mean + basis @ coef).reshape(N_MARKERS, 2)
-            pred[~seen] = full[~seen]
-            return pred
-        for j in np.flatnonzero(~seen):
-            anchor = self.anchor[j]
-            both = seen & np.isfinite(anchor[:, 0])
-            both[j] = False
-            group = both & _SAME_PART[j]
-            if group.any():  # moved as the markers of its own part of the lips moved
-                pred[j] = anchor[j] + _median(pred[group] - anchor[group], axis=0)
-            elif both.sum() >= 2:
-                d2 = ((anchor[both] - anchor[j]) ** 2).sum(axis=1)
-                wts = np.exp(-d2 / (2 * self.sigma ** 2)) + 1e-6
-                pred[j] = _map_point(anchor[both], pred[both], wts, anchor[j])
-            else:
-                pred[j] = anchor[j]
-        return pred
+            return _shape_filled(pred, seen, *model)
+        return _from_anchors(pred, seen, self.anchor, _SAME_PART, self.sigma)
 
     def _plausible(self, est: np.ndarray, ok: np.ndarray, pred: np.ndarray,
                    area: np.ndarray, fitted: list = ()) -> np.ndarray:
@@ -519,8 +561,9 @@ class _Tracker:
                 pressed[a, b] = pressed[b, a] = True
         whole = area >= PRESSED_AREA * self.ref_area
         pressed &= whole[:, None] & whole[None]
-        return _plausible(est @ self.level, ok, pred @ self.level, self.radius,
-                          self.level.T @ self.shapes @ self.level, pressed)
+        shapes = self.shapes if self.upright else self.level.T @ self.shapes @ self.level
+        return _plausible(self._in_mouth(est), ok, self._in_mouth(pred), self.radius, shapes,
+                          pressed)
 
     def _shape_model(self):
         """(mean (32,), basis (32, k)) from the recent full frames, or None if too few."""
@@ -543,8 +586,7 @@ class _Tracker:
         seen = np.isfinite(self.pos[:, 0])
         # the search box holds a lip's thickness more: a lip that jumps that far must still
         # show both of its layers, or its inner markers are matched to its outer stickers
-        layers = np.array(_LAYER_PAIRS)
-        thickness = np.linalg.norm(pred[layers[:, 0]] - pred[layers[:, 1]], axis=1).max()
+        thickness = np.linalg.norm(pred[_LAYERS[:, 0]] - pred[_LAYERS[:, 1]], axis=1).max()
         margin = self.reacquire + 2 * self.radii.max() + 4 + thickness
         x0 = max(int(pred[:, 0].min() - margin), 0)
         y0 = max(int(pred[:, 1].min() - margin), 0)
@@ -572,7 +614,7 @@ class _Tracker:
             moved = np.linalg.norm(est - pred, axis=1)
             ok = area >= cfg.min_area_ratio * self.ref_area
             everyone = np.ones(N_MARKERS, dtype=bool)
-            if (not _plausible(est @ self.level, everyone, est @ self.level,
+            if (not _plausible(self._in_mouth(est), everyone, self._in_mouth(est),
                                self.radius).all()
                     or (label_markers(est) != np.arange(N_MARKERS)).any()):
                 clean = None  # the geometry does not read as two lip contours: track
@@ -594,8 +636,7 @@ class _Tracker:
             ok &= (area >= cfg.min_area_ratio * self.ref_area) & (peak >= 0.5 * self.ref_peak)
             ok &= _moves_with_its_lip(est - self.pos, ok)
         # each marker nearest its own prediction (else it took a neighbour's sticker)
-        ok &= np.argmin(np.linalg.norm(est[:, None] - pred[None], axis=-1), axis=1) \
-            == np.arange(N_MARKERS)
+        ok &= _nearest_its_own(est, pred)
         ok = self._plausible(est, ok, pred, area)
         if clean is None:
             alone = _alone_in_its_column(ok, seen, self.absent)
@@ -864,7 +905,7 @@ class _Tracker:
         up, low = tracked[_UPPER], tracked[_LOWER]
         if up.sum() < 2 or low.sum() < 2:
             return drop
-        slide = _median(moved[_LOWER][low, 0]) - _median(moved[_UPPER][up, 0])
+        slide = _median_of(moved[_LOWER[low], 0]) - _median_of(moved[_UPPER[up], 0])
         if abs(slide) > 0.5 * self.spacing:
             drop[_LOWER] = ok[_LOWER]
         return drop
@@ -1217,6 +1258,7 @@ _PAIRS = [(0, 8, 0), (12, 4, 0), (1, 9, 1), (2, 10, 1), (3, 11, 1), (9, 15, 1), 
 # The pairs within one lip: its outer and inner marker of a corner or a column (the others
 # are the two lips' inner markers of a column).
 _LAYER_PAIRS = [(a, b) for a, b, _ in _PAIRS if (a < 8) != (b < 8)]
+_LAYERS = np.array(_LAYER_PAIRS)
 _ACROSS_PAIRS = [(a, b) for a, b, _ in _PAIRS if a >= 8 and b >= 8]  # the lips' inner markers
 _MAY_PRESS = np.zeros((N_MARKERS, N_MARKERS), dtype=np.bool_)  # _ACROSS_PAIRS, both ways
 for _a, _b in _ACROSS_PAIRS:
@@ -1247,9 +1289,24 @@ def _pressed_together(points: np.ndarray, found: np.ndarray, within: float) -> n
     to 2.8 px off (RMSE 0.146 → 0.135 px without them; the 56 sessions as before)."""
     out = np.zeros(N_MARKERS, dtype=bool)
     for a, b in _ACROSS_PAIRS:
-        if found[a] and found[b] and np.linalg.norm(points[a] - points[b]) < within:
+        if found[a] and found[b] and math.hypot(*(points[a] - points[b])) < within:
             out[a] = out[b] = True
     return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _nearest_its_own(est: np.ndarray, pred: np.ndarray) -> np.ndarray:
+    """(16,) bool: the markers at ``est`` (16, 2) px nearer their own prediction ``pred``
+    (16, 2) px than any other's (else one took a neighbour's sticker)."""
+    own = np.zeros(N_MARKERS, dtype=np.bool_)
+    for i in range(N_MARKERS):
+        nearest, best = 0, np.inf
+        for j in range(N_MARKERS):
+            d = math.hypot(est[i, 0] - pred[j, 0], est[i, 1] - pred[j, 1])
+            if d < best:
+                nearest, best = j, d
+        own[i] = nearest == i
+    return own
 
 
 def _cut_short(measured: np.ndarray, usual: np.ndarray, shared: np.ndarray,
@@ -1432,20 +1489,42 @@ def _median(values: np.ndarray, axis: int = 0):
                                                                         axis=axis))
 
 
-def _lips_apart(pred: np.ndarray, velocity: np.ndarray, *, slack: float) -> np.ndarray:
+@numba.njit(cache=True, nogil=True)
+def _moved_on(pos: np.ndarray, prev: np.ndarray, same_part: np.ndarray) -> np.ndarray:
+    """(16, 2) px: the markers at ``pos`` (16, 2) px (NaN: lost) moved on at constant velocity
+    since ``prev`` (16, 2) px; one found again (no ``prev``) by the median velocity of the
+    markers of its part of the lips (``same_part`` (16, 16) bool) that have one; NaN where
+    lost."""
+    seen = np.isfinite(pos[:, 0])
+    moving = seen & np.isfinite(prev[:, 0])
+    pred = pos.copy()
+    for j in range(N_MARKERS):
+        if moving[j]:
+            pred[j] += pos[j] - prev[j]
+    for j in range(N_MARKERS):
+        if seen[j] and not moving[j]:
+            group = np.flatnonzero(moving & same_part[j])
+            if len(group) > 0:
+                for axis in range(2):
+                    pred[j, axis] += _median_of(pos[group, axis] - prev[group, axis])
+    return pred
+
+
+@numba.njit(cache=True, nogil=True)
+def _lips_apart(pred: np.ndarray, velocity: np.ndarray, slack: float) -> np.ndarray:
     """``pred`` (16, 2) px with the lips moved apart until they touch where their inner
     contours cross by more than ``slack`` px (an inner lower marker above its inner upper
     partner, median of the three columns; pressed lips' stickers cross a little). Lips that
     snap shut stop at each other, but constant velocity carries them on through: tens of
     px, enough to match each lip's inner markers to its outer stickers. Each lip goes back
     by its share of the closing speed (``velocity`` (16, 2) px/frame, NaN where unknown)."""
-    overlap = float(_median(pred[_INNER_UPPER, 1] - pred[_INNER_LOWER, 1]))  # > 0: crossed
+    overlap = _median_of(pred[_INNER_UPPER, 1] - pred[_INNER_LOWER, 1])  # > 0: crossed
     if not overlap > slack:
         return pred
-    down = np.nan_to_num(np.nanmedian(velocity[_UPPER, 1])) if np.isfinite(
-        velocity[_UPPER, 1]).any() else 0.0
-    up = -np.nan_to_num(np.nanmedian(velocity[_LOWER, 1])) if np.isfinite(
-        velocity[_LOWER, 1]).any() else 0.0
+    upper_speed, lower_speed = velocity[_UPPER, 1], velocity[_LOWER, 1]
+    upper_known, lower_known = np.isfinite(upper_speed), np.isfinite(lower_speed)
+    down = _median_of(upper_speed[upper_known]) if upper_known.any() else 0.0
+    up = -_median_of(lower_speed[lower_known]) if lower_known.any() else 0.0
     upper, lower = max(down, 0.0), max(up, 0.0)
     if upper + lower <= 0:
         upper = lower = 1.0
@@ -1496,22 +1575,26 @@ def _alone_in_its_column(found: np.ndarray, seen: np.ndarray,
     return alone
 
 
-def _moves_with_its_lip(motion: np.ndarray, ok: np.ndarray, *, apart: float = 3.0):
+@numba.njit(cache=True, nogil=True)
+def _moves_with_its_lip(motion: np.ndarray, ok: np.ndarray, apart: float = 3.0):
     """(16,) bool: False for a lip marker whose frame-to-frame ``motion`` (16, 2) px (NaN if
     unknown) is nearer the other lip's median motion than its own lip's, by ``apart`` px or
     more, while the lips move apart or together (a marker stuck to the wrong lip)."""
-    keep = np.ones(N_MARKERS, dtype=bool)
+    keep = np.ones(N_MARKERS, dtype=np.bool_)
     known = ok & np.isfinite(motion[:, 0])
     if known[_UPPER].sum() < 2 or known[_LOWER].sum() < 2:
         return keep
-    up = _median(motion[_UPPER][known[_UPPER]], axis=0)
-    down = _median(motion[_LOWER][known[_LOWER]], axis=0)
-    if np.linalg.norm(up - down) < 2 * apart:
+    up, down = np.zeros(2), np.zeros(2)
+    for axis in range(2):
+        up[axis] = _median_of(motion[_UPPER[known[_UPPER]], axis])
+        down[axis] = _median_of(motion[_LOWER[known[_LOWER]], axis])
+    if math.hypot(up[0] - down[0], up[1] - down[1]) < 2 * apart:
         return keep
-    to_up = np.linalg.norm(motion - up, axis=1)
-    to_down = np.linalg.norm(motion - down, axis=1)
-    keep[_UPPER] = ~(known[_UPPER] & (to_down[_UPPER] + apart < to_up[_UPPER]))
-    keep[_LOWER] = ~(known[_LOWER] & (to_up[_LOWER] + apart < to_down[_LOWER]))
+    for lip, own, other in ((_UPPER, up, down), (_LOWER, down, up)):
+        for j in lip:
+            to_own = math.hypot(motion[j, 0] - own[0], motion[j, 1] - own[1])
+            to_other = math.hypot(motion[j, 0] - other[0], motion[j, 1] - other[1])
+            keep[j] = not (known[j] and to_other + apart < to_own)
     return keep
 
 
@@ -1930,8 +2013,16 @@ def prepare_kernels() -> None:
         _gated_distances(square, square, 1.0)
         _weighted_affine(square, square, np.ones(4))
         ring = np.stack([np.cos(np.arange(N_MARKERS)), np.sin(np.arange(N_MARKERS))], axis=1)
-        _aligned(10.0 * ring, np.ones(N_MARKERS, dtype=bool), 10.0 * ring, 1.0, 1.0,
-                 np.zeros(2 * N_MARKERS), np.zeros((2 * N_MARKERS, 1)))
+        half = np.arange(N_MARKERS) % 2 == 0
+        mean, basis = np.zeros(2 * N_MARKERS), np.ones((2 * N_MARKERS, 1))
+        _aligned(10.0 * ring, half, 10.0 * ring, 1.0, 1.0, mean, basis)
+        _shape_filled(ring, half, mean, basis)
+        _from_anchors(ring, half, np.broadcast_to(ring, (N_MARKERS, N_MARKERS, 2)).copy(),
+                      _SAME_PART, 1.0)
+        _lips_apart(ring, ring, 0.0)
+        _moves_with_its_lip(ring, half)
+        _nearest_its_own(ring, ring)
+        _moved_on(ring, ring, _SAME_PART)
         _plausible(np.zeros((N_MARKERS, 2)), np.ones(N_MARKERS, dtype=bool),
                    np.zeros((N_MARKERS, 2)), 1.0)
     finally:

@@ -48,7 +48,7 @@ def test_predicted_lips_that_cross_are_moved_apart_by_their_share_of_the_speed()
     crossed = open_mouth.copy()
     gap = np.median(open_mouth[[15, 14, 13], 1] - open_mouth[[9, 10, 11], 1])
     crossed[lower] += [0.0, -(gap + 40.0)]  # 40 px past the upper lip
-    fixed = tr._lips_apart(crossed, velocity, slack=8.0)
+    fixed = tr._lips_apart(crossed, velocity, 8.0)
     meet = np.median(fixed[[15, 14, 13], 1] - fixed[[9, 10, 11], 1])
     assert abs(meet) < 1e-9  # touching
     moved_up = crossed[upper, 1] - fixed[upper, 1]
@@ -59,8 +59,8 @@ def test_predicted_lips_that_cross_are_moved_apart_by_their_share_of_the_speed()
     # lips that only press (cross by less than the slack) and open lips are left alone
     pressed = open_mouth.copy()
     pressed[lower] += [0.0, -(gap + 5.0)]
-    assert np.array_equal(tr._lips_apart(pressed, velocity, slack=8.0), pressed)
-    assert np.array_equal(tr._lips_apart(open_mouth, velocity, slack=8.0), open_mouth)
+    assert np.array_equal(tr._lips_apart(pressed, velocity, 8.0), pressed)
+    assert np.array_equal(tr._lips_apart(open_mouth, velocity, 8.0), open_mouth)
 
 
 def test_a_marker_coming_back_alone_in_its_column_waits_for_its_partner():
