@@ -781,7 +781,7 @@ class _Tracker:
         if ok.all():
             return np.zeros(N_MARKERS, dtype=bool)
         semi = ellipse_frames(self.shapes)[1]  # (16,) px
-        d = np.linalg.norm(est[:, None] - pred[None], axis=-1)  # found j to lost k
+        d = _gaps(est, pred)  # found j to lost k
         over = (d < OVERLAP_FRACTION * (semi[:, None] + semi[None])) & ok[:, None] & ~ok[None]
         return over.any(axis=1)
 
@@ -796,7 +796,7 @@ class _Tracker:
         drop = np.zeros(N_MARKERS, dtype=bool)
         if len(blobs.centres) == 0 or ok.all():
             return drop
-        d = np.linalg.norm(est[:, None] - blobs.centres[None], axis=-1)  # (16, N)
+        d = _gaps(est, blobs.centres)  # (16, N)
         nearest = d.argmin(axis=1)
         big = (d[np.arange(N_MARKERS), nearest] < self.radius) \
             & (blobs.areas[nearest] > BIG_BLOB * self.ref_area)
@@ -845,7 +845,7 @@ class _Tracker:
                     if not ok[mine] or ok[theirs]:
                         continue
                     j, thickness = _own_sticker_back(self.anchor, self.radius, mine, theirs, est, c)
-                    if thickness is None:
+                    if np.isnan(thickness):
                         continue
                     asked += 1  # a column that can tell
                     if j < 0:
@@ -923,9 +923,7 @@ class _Tracker:
         radius = self.radius
         sized = blobs.areas >= 0.15 * _median(self.ref_area)
         centres, areas = blobs.centres[sized], blobs.areas[sized]
-        found = np.where(ok[:, None], est, np.nan)
-        gap = np.nan_to_num(np.linalg.norm(centres[:, None] - found[None], axis=-1),
-                            nan=np.inf)
+        gap = _gaps(centres, np.where(ok[:, None], est, np.nan))  # inf to the lost
         free = centres[~(gap < 1.5 * radius).any(axis=1)]
         est, area, peak, ok = est.copy(), area.copy(), peak.copy(), ok.copy()
         fitted = []
@@ -934,7 +932,7 @@ class _Tracker:
                 continue
             have, lost = (first, second) if ok[first] else (second, first)
             pair = [first, second]
-            near = np.flatnonzero(np.linalg.norm(free - est[have], axis=1) < 2.5 * radius)
+            near = np.flatnonzero(_gaps(free, est[have:have + 1])[:, 0] < 2.5 * radius)
             if len(near) == 1:
                 two = np.stack([est[have], free[near[0]]])
                 two = two[np.argsort((two @ self.level)[:, axis])]
@@ -1025,14 +1023,14 @@ class _Tracker:
             if ok[pair].any() or self._pressed.get((first, second), 0) > 0:
                 continue
             middle = 0.5 * (pred[first] + pred[second])
-            near = free & (np.linalg.norm(blobs.centres - middle, axis=1) < self.reacquire) \
+            near = free & (_gaps(blobs.centres, middle[None])[:, 0] < self.reacquire) \
                 & (blobs.areas >= MERGED_AREA * self.ref_area[pair].mean())
             if near.sum() != 1:
                 continue
             k = int(np.flatnonzero(near)[0])
             others = free & (blobs.areas >= 0.5 * self.ref_area[pair].min())
             others[k] = False
-            reach = np.linalg.norm(blobs.centres[others][:, None] - pred[pair][None], axis=-1)
+            reach = _gaps(blobs.centres[others], pred[pair])
             if (reach < 2.5 * radius + self.gate).any():
                 continue  # another sticker there: the two may be apart, this one smeared
             offset = self.anchor[first][second] - self.anchor[first][first]
@@ -1328,30 +1326,56 @@ def _cut_short(measured: np.ndarray, usual: np.ndarray, shared: np.ndarray,
                                     < CUT_MAJOR * semi_major[len(measured):])
 
 
+@numba.njit(cache=True, nogil=True)
 def _own_sticker_back(anchor: np.ndarray, radius: float, mine: int, theirs: int,
-                      est: np.ndarray, centres: np.ndarray) -> tuple[int, float | None]:
+                      est: np.ndarray, centres: np.ndarray) -> tuple[int, float]:
     """Where marker ``mine``'s own sticker would show if it took its layer partner
-    ``theirs``'s: the index of the blob (``centres`` (N, 2) px) at ``est[mine]`` less the
-    two's offset when last seen both (``anchor`` (16, 16, 2) px: every marker where each was
-    last found), within 1.5 ``radius`` or 40 % of that offset (the lip has thickened or
-    thinned since), else -1; and the offset's length, px (None when never seen together)."""
-    offset = anchor[theirs][theirs] - anchor[theirs][mine]
-    if not np.isfinite(offset).all():
-        return -1, None
-    back = est[mine] - offset
-    gap = np.hypot(centres[:, 0] - back[0], centres[:, 1] - back[1])
-    j = int(np.argmin(gap))
-    thickness = float(np.hypot(*offset))
-    return (j if gap[j] <= max(1.5 * radius, 0.4 * thickness) else -1), thickness
+    ``theirs``'s: the index of the blob (``centres`` (N, 2) px, N >= 1) at ``est[mine]``
+    less the two's offset when last seen both (``anchor`` (16, 16, 2) px: every marker where
+    each was last found), within 1.5 ``radius`` or 40 % of that offset (the lip has
+    thickened or thinned since), else -1; and the offset's length, px (NaN when never seen
+    together)."""
+    ox = anchor[theirs, theirs, 0] - anchor[theirs, mine, 0]
+    oy = anchor[theirs, theirs, 1] - anchor[theirs, mine, 1]
+    if not (np.isfinite(ox) and np.isfinite(oy)):
+        return -1, np.nan
+    bx, by = est[mine, 0] - ox, est[mine, 1] - oy
+    j, best = 0, np.inf
+    for n in range(len(centres)):
+        gap = math.hypot(centres[n, 0] - bx, centres[n, 1] - by)
+        if gap < best:
+            j, best = n, gap
+    thickness = math.hypot(ox, oy)
+    return (j if best <= max(1.5 * radius, 0.4 * thickness) else -1), thickness
 
 
+@numba.njit(cache=True, nogil=True)
+def _gaps(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(A, B) px: the distances between points ``a`` (A, 2) and ``b`` (B, 2) px; inf where
+    either is NaN (lost)."""
+    out = np.zeros((len(a), len(b)))
+    for i in range(len(a)):
+        for j in range(len(b)):
+            d = math.hypot(a[i, 0] - b[j, 0], a[i, 1] - b[j, 1])
+            out[i, j] = d if np.isfinite(d) else np.inf
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
 def _holders(centres: np.ndarray, est: np.ndarray, ok: np.ndarray, reach: float) -> np.ndarray:
     """(N,) int: for each blob centre (N, 2) px, the nearest found (``ok`` (16,)) marker at
     ``est`` (16, 2) px within ``reach`` px, else -1 (the blob is unclaimed)."""
-    found = np.where(ok[:, None], est, np.nan)
-    d = np.nan_to_num(np.hypot(centres[:, None, 0] - found[None, :, 0],
-                               centres[:, None, 1] - found[None, :, 1]), nan=np.inf)
-    return np.where(d.min(axis=1) < reach, d.argmin(axis=1), -1)
+    owner = np.full(len(centres), -1)
+    for n in range(len(centres)):
+        best = np.inf
+        for i in range(len(est)):
+            if ok[i]:
+                d = math.hypot(centres[n, 0] - est[i, 0], centres[n, 1] - est[i, 1])
+                if d < best:
+                    owner[n], best = i, d
+        if not best < reach:
+            owner[n] = -1
+    return owner
 
 
 @numba.njit(cache=True, nogil=True)
@@ -2023,6 +2047,10 @@ def prepare_kernels() -> None:
         _moves_with_its_lip(ring, half)
         _nearest_its_own(ring, ring)
         _moved_on(ring, ring, _SAME_PART)
+        _holders(ring, ring, half, 1.0)
+        _own_sticker_back(np.broadcast_to(ring, (N_MARKERS, N_MARKERS, 2)).copy(), 1.0, 0, 8,
+                          ring, ring)
+        _gaps(ring, ring)
         _plausible(np.zeros((N_MARKERS, 2)), np.ones(N_MARKERS, dtype=bool),
                    np.zeros((N_MARKERS, 2)), 1.0)
     finally:
