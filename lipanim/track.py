@@ -551,19 +551,13 @@ class _Tracker:
         found: median 0.27 px off, 1 in 54 over 2 px), identity swaps 12 → 14; on 19
         held-out sessions 0.777 → 0.786 with the same 5 swaps; the clean sample 0.943 →
         0.961 at 0.121 → 0.130 px."""
-        seen = np.isfinite(self.pos[:, 0])
-        pressed = _MAY_PRESS & seen[:, None] & seen[None]
-        for a, b in _ACROSS_PAIRS:
-            if not (seen[a] or seen[b]) and np.linalg.norm(pred[a] - pred[b]) < 2 * self.radius:
-                pressed[a, b] = pressed[b, a] = True
-        for a, b in fitted:
-            if _MAY_PRESS[a, b]:
-                pressed[a, b] = pressed[b, a] = True
-        whole = area >= PRESSED_AREA * self.ref_area
-        pressed &= whole[:, None] & whole[None]
-        shapes = self.shapes if self.upright else self.level.T @ self.shapes @ self.level
-        return _plausible(self._in_mouth(est), ok, self._in_mouth(pred), self.radius, shapes,
-                          pressed)
+        pressed = _pressed_pairs(np.isfinite(self.pos[:, 0]), pred, self.radius,
+                                 np.array(fitted, dtype=np.int64).reshape(-1, 2),
+                                 area >= PRESSED_AREA * self.ref_area)
+        if self.upright:
+            return _plausible_kernel(est, ok, pred, self.radius, self.shapes, _ORDERS, pressed)
+        return _plausible(est @ self.level, ok, pred @ self.level, self.radius,
+                          self.level.T @ self.shapes @ self.level, pressed)
 
     def _shape_model(self):
         """(mean (32,), basis (32, k)) from the recent full frames, or None if too few."""
@@ -1213,6 +1207,27 @@ def _plausible(points: np.ndarray, found: np.ndarray, guess: np.ndarray,
                              np.ascontiguousarray(guess, dtype=np.float64), float(radius),
                              np.ascontiguousarray(shapes, dtype=np.float64), _ORDERS,
                              np.asarray(pressed, dtype=np.bool_))
+
+
+@numba.njit(cache=True, nogil=True)
+def _pressed_pairs(seen: np.ndarray, pred: np.ndarray, radius: float, fitted: np.ndarray,
+                   whole: np.ndarray) -> np.ndarray:
+    """(16, 16) bool: the lips' inner pairs of a column (:data:`_MAY_PRESS`) that may lie
+    pressed together (see :meth:`_Tracker._plausible`): both ``seen`` (16,) in the last
+    frame, or both lost and predicted (``pred`` (16, 2) px) within 2 ``radius`` px of each
+    other, or ``fitted`` (F, 2) to their merged blob; and both showing ``whole`` (16,)."""
+    pressed = np.zeros((N_MARKERS, N_MARKERS), dtype=np.bool_)
+    for a in range(N_MARKERS):
+        for b in range(N_MARKERS):
+            if _MAY_PRESS[a, b] and whole[a] and whole[b]:
+                pressed[a, b] = (seen[a] and seen[b]) or (
+                    not (seen[a] or seen[b])
+                    and math.hypot(pred[a, 0] - pred[b, 0], pred[a, 1] - pred[b, 1]) < 2 * radius)
+    for f in range(len(fitted)):
+        a, b = fitted[f, 0], fitted[f, 1]
+        if _MAY_PRESS[a, b] and whole[a] and whole[b]:
+            pressed[a, b] = pressed[b, a] = True
+    return pressed
 
 
 @numba.njit(cache=True, nogil=True)
@@ -2051,6 +2066,7 @@ def prepare_kernels() -> None:
         _own_sticker_back(np.broadcast_to(ring, (N_MARKERS, N_MARKERS, 2)).copy(), 1.0, 0, 8,
                           ring, ring)
         _gaps(ring, ring)
+        _pressed_pairs(half, ring, 1.0, np.zeros((0, 2), dtype=np.int64), half)
         _plausible(np.zeros((N_MARKERS, 2)), np.ones(N_MARKERS, dtype=bool),
                    np.zeros((N_MARKERS, 2)), 1.0)
     finally:
