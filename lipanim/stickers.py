@@ -285,7 +285,7 @@ def refine_centres(
     (M, 2, 2) px² of what was counted, and the area (M,) px² it shares with its neighbours'
     ellipses (0: apart, the moments are its own).
     """
-    c = np.asarray(centres, dtype=np.float64).copy()
+    c = np.ascontiguousarray(centres, dtype=np.float64)  # the kernel copies it
     shapes = np.asarray(shapes, dtype=np.float64)
     m = len(c)
     if m == 0:
@@ -388,17 +388,16 @@ def _refine(frame, weights, centres, shapes, active, iterations, reach, overlap_
     moments = np.zeros((m, 2, 2))
     top = np.zeros(3)  # the three largest weights, ascending
     near = np.zeros(m, dtype=np.int64)
-    # |U| (the largest eigenvalue of the symmetric U) is 1 / the semi-minor axis, so a pixel
-    # with ρ = |U (p − c)| > 1 + g |U| lies more than g px outside: skipped without a sqrt
-    # (and ρ < 1 − ½ |U| lies over ½ px inside: covered whole, without a sqrt either)
-    # and, its smallest eigenvalue λ being 1 / the semi-major axis, one with ρ < 1 + g λ lies
-    # less than g px outside
-    norm, covering, inside = np.zeros(m), np.zeros(m), np.zeros(m)
-    least = np.zeros(m)
+    # The eigenvalues of the symmetric U are 1 / the semi-axes: its largest |U| and its
+    # smallest λ. A pixel with ρ = |U (p − c)| > 1 + g |U| lies more than g px outside, one
+    # with ρ < 1 − ½ |U| over ½ px inside (covered whole), one with ρ < 1 + g λ less than
+    # g px outside: each known without a sqrt.
+    norm, least = np.zeros(m), np.zeros(m)
+    covering, inside = np.zeros(m), np.zeros(m)
     for i in range(m):
         a, b, d = unit[i, 0, 0], unit[i, 0, 1], unit[i, 1, 1]
-        norm[i] = abs(0.5 * (a + d)) + math.sqrt(0.25 * (a - d) ** 2 + b * b)
-        least[i] = max(abs(0.5 * (a + d)) - math.sqrt(0.25 * (a - d) ** 2 + b * b), 0.0)
+        middle, spread = abs(0.5 * (a + d)), math.sqrt(0.25 * (a - d) ** 2 + b * b)
+        norm[i], least[i] = middle + spread, max(middle - spread, 0.0)
         covering[i] = (1.0 + 0.5 * norm[i] + 1e-3) ** 2  # ρ² beyond which it covers none
         inside[i] = max(1.0 - 0.5 * norm[i] - 1e-3, 0.0) ** 2  # below which it covers all
     for it in range(iterations):

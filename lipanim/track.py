@@ -408,28 +408,16 @@ def _map_point(src: np.ndarray, dst: np.ndarray, weights: np.ndarray,
 def _shape_filled(pred: np.ndarray, seen: np.ndarray, mean: np.ndarray,
                   basis: np.ndarray) -> np.ndarray:
     """``pred`` (16, 2) px with the markers not ``seen`` (16,) where the mouth's shape model
-    (``mean`` (32,) px, ``basis`` (32, k)) fitted to the seen ones (ridge, unit penalty on
-    the k modes) puts them."""
-    k = basis.shape[1]
-    normal, rhs = np.zeros((k, k)), np.zeros(k)
-    for o in range(2 * N_MARKERS):
-        if not seen[o // 2]:
-            continue
-        target = pred[o // 2, o % 2] - mean[o]
-        for i in range(k):
-            rhs[i] += basis[o, i] * target
-            for j in range(k):
-                normal[i, j] += basis[o, i] * basis[o, j]
-    for i in range(k):
-        normal[i, i] += 1.0
-    coef = _solve_small(normal, rhs)
+    (``mean`` (32,) px, ``basis`` (32, k)) fitted to the seen ones (:func:`_shape_solved`,
+    unweighted, not shifted) puts them."""
+    observed = np.flatnonzero(np.repeat(seen, 2))
+    x = _shape_solved(mean, basis, observed, pred.ravel()[observed],
+                      np.ones(len(observed)), False)
+    full = _shape_points(mean, basis, x)
     out = pred.copy()
-    for o in range(2 * N_MARKERS):
-        if not seen[o // 2]:
-            value = mean[o]
-            for i in range(k):
-                value += basis[o, i] * coef[i]
-            out[o // 2, o % 2] = value
+    for j in range(N_MARKERS):
+        if not seen[j]:
+            out[j] = full[j]
     return out
 
 
@@ -494,7 +482,7 @@ class _Tracker:
         # image → the mouth's own axes (its corners level): the checks of which marker lies
         # above or left of which hold in those, for a camera rolled about its axis too
         self.level = _levelling(centres[0], centres[4])
-        self.upright = bool(np.array_equal(self.level, np.eye(2)))  # then the image's axes
+        self.upright = self.level is _IDENTITY  # the mouth's axes are the image's
         self.history = deque([centres.ravel()] if found.all() else [], maxlen=300)
         self._model, self._model_age = None, 0
         self._split_skip = False  # the last try at labelling with merged pairs split failed
@@ -554,10 +542,9 @@ class _Tracker:
         pressed = _pressed_pairs(np.isfinite(self.pos[:, 0]), pred, self.radius,
                                  np.array(fitted, dtype=np.int64).reshape(-1, 2),
                                  area >= PRESSED_AREA * self.ref_area)
-        if self.upright:
-            return _plausible_kernel(est, ok, pred, self.radius, self.shapes, _ORDERS, pressed)
-        return _plausible(est @ self.level, ok, pred @ self.level, self.radius,
-                          self.level.T @ self.shapes @ self.level, pressed)
+        shapes = self.shapes if self.upright else self.level.T @ self.shapes @ self.level
+        return _plausible_kernel(self._in_mouth(est), ok, self._in_mouth(pred), self.radius,
+                                 shapes, _ORDERS, pressed)
 
     def _shape_model(self):
         """(mean (32,), basis (32, k)) from the recent full frames, or None if too few."""
@@ -885,7 +872,6 @@ class _Tracker:
             drop[mine] = j >= 0 and owner[j] == -1
         return drop
 
-
     def _lower_lip_slid(self, est: np.ndarray, ok: np.ndarray, seen: np.ndarray) -> np.ndarray:
         """(16,) bool: the lower lip's found markers when, since the last frame, they moved
         along the mouth (its corners' axis) by over half the marker spacing more than the
@@ -1116,32 +1102,52 @@ def _median_of(values: np.ndarray) -> float:
 def _shape_fit(mean: np.ndarray, basis: np.ndarray, rows: np.ndarray, blobs: np.ndarray,
                w: np.ndarray) -> np.ndarray:
     """(16, 2) px: the shape model (``mean`` (32,) px, ``basis`` (32, k) px per unit of its k
-    modes) shifted by t, its coefficients c and t the weighted (``w`` (R,)) ridge least
-    squares (the modes' coefficients only, unit penalty) taking markers ``rows`` (R,) to
-    the ``blobs`` (R, 2) px they match."""
-    k = basis.shape[1]
-    normal, rhs = np.zeros((k + 2, k + 2)), np.zeros(k + 2)
-    column = np.zeros(k + 2)
+    modes), shifted, fitted (:func:`_shape_solved`, weighted ``w`` (R,)) to take markers
+    ``rows`` (R,) to the ``blobs`` (R, 2) px they match."""
+    observed = np.zeros(2 * len(rows), dtype=np.int64)
     for n in range(len(rows)):
-        for axis in range(2):
-            o = 2 * rows[n] + axis
-            column[:k] = basis[o]
-            column[k], column[k + 1] = 1.0 - axis, float(axis)
-            target = blobs[n, axis] - mean[o]
-            for i in range(k + 2):
-                rhs[i] += w[n] * column[i] * target
-                for j in range(k + 2):
-                    normal[i, j] += w[n] * column[i] * column[j]
+        observed[2 * n], observed[2 * n + 1] = 2 * rows[n], 2 * rows[n] + 1
+    return _shape_points(mean, basis, _shape_solved(mean, basis, observed, blobs.ravel(),
+                                                    np.repeat(w, 2), True))
+
+
+@numba.njit(cache=True, nogil=True)
+def _shape_solved(mean: np.ndarray, basis: np.ndarray, observed: np.ndarray,
+                  targets: np.ndarray, weights: np.ndarray, shifted: bool) -> np.ndarray:
+    """The shape model's coefficients (k,), then its shift (x, y px) if ``shifted``: the
+    weighted (``weights`` (O,)) ridge least squares (a unit penalty on the coefficients only)
+    taking its coordinates ``observed`` (O,) (2 · marker + axis, into ``mean`` (32,) px and
+    ``basis`` (32, k)) to ``targets`` (O,) px."""
+    k = basis.shape[1]
+    size = k + 2 if shifted else k
+    normal, rhs, column = np.zeros((size, size)), np.zeros(size), np.zeros(size)
+    for n in range(len(observed)):
+        o = observed[n]
+        column[:k] = basis[o]
+        if shifted:
+            column[k], column[k + 1] = 1.0 - o % 2, float(o % 2)
+        target = targets[n] - mean[o]
+        for i in range(size):
+            rhs[i] += weights[n] * column[i] * target
+            for j in range(size):
+                normal[i, j] += weights[n] * column[i] * column[j]
     for i in range(k):
         normal[i, i] += 1.0
-    x = _solve_small(normal, rhs)
-    fitted = np.zeros((N_MARKERS, 2))
+    return _solve_small(normal, rhs)
+
+
+@numba.njit(cache=True, nogil=True)
+def _shape_points(mean: np.ndarray, basis: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """(16, 2) px: the shape model (``mean`` (32,) px, ``basis`` (32, k)) at coefficients
+    ``x[:k]``, shifted by ``x[k:]`` (x, y px) where given."""
+    k = basis.shape[1]
+    points = np.zeros((N_MARKERS, 2))
     for o in range(2 * N_MARKERS):
         value = mean[o]
         for i in range(k):
             value += basis[o, i] * x[i]
-        fitted[o // 2, o % 2] = value + x[k + o % 2]
-    return fitted
+        points[o // 2, o % 2] = value + x[k + o % 2] if len(x) > k else value
+    return points
 
 
 @numba.njit(cache=True, nogil=True)
