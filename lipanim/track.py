@@ -903,8 +903,7 @@ class _Tracker:
         radius = self.radius
         sized = blobs.areas >= 0.15 * _median(self.ref_area)
         centres, areas = blobs.centres[sized], blobs.areas[sized]
-        gap = _gaps(centres, np.where(ok[:, None], est, np.nan))  # inf to the lost
-        free = centres[~(gap < 1.5 * radius).any(axis=1)]
+        free = centres[_holders(centres, est, ok, 1.5 * radius) < 0]
         est, area, peak, ok = est.copy(), area.copy(), peak.copy(), ok.copy()
         fitted = []
         for first, second, axis in _PAIRS:
@@ -912,19 +911,19 @@ class _Tracker:
                 continue
             have, lost = (first, second) if ok[first] else (second, first)
             pair = [first, second]
-            near = np.flatnonzero(_gaps(free, est[have:have + 1])[:, 0] < 2.5 * radius)
-            if len(near) == 1:
-                two = np.stack([est[have], free[near[0]]])
+            count, nearest = _within(free, est[have], 2.5 * radius)
+            if count == 1:
+                two = np.stack([est[have], free[nearest]])
                 two = two[np.argsort((two @ self.level)[:, axis])]
                 c, a, pk, _, _ = refine_centres(frame, two, self.shapes[pair],
                                                 weights=self.weights, iterations=3, reach=1.5)
                 if ((a >= self.cfg.min_area_ratio * self.ref_area[pair]).all()
                         and (pk >= 0.5 * self.ref_peak[pair]).all()):
                     est[pair], area[pair], peak[pair], ok[pair] = c, a, pk, True
-                    free = np.delete(free, near[0], axis=0)
+                    free = np.delete(free, nearest, axis=0)
                 continue
-            mine = np.flatnonzero(gap[:, have] < 1.5 * radius)
-            if len(mine) != 1 or areas[mine[0]] < MERGED_AREA * self.ref_area[have]:
+            count, mine = _within(centres, est[have], 1.5 * radius)
+            if count != 1 or areas[mine] < MERGED_AREA * self.ref_area[have]:
                 continue
             offset = self.anchor[lost][lost] - self.anchor[lost][have]
             if not np.isfinite(offset).all():
@@ -932,9 +931,9 @@ class _Tracker:
             if np.linalg.norm(offset) > 2.5 * radius:
                 continue  # they were apart when last seen: the blob may be another's
             if ((first, second) in _ACROSS_PAIRS
-                    and np.linalg.norm(pred[lost] - centres[mine[0]]) > 2.5 * radius + self.gate):
+                    and np.linalg.norm(pred[lost] - centres[mine]) > 2.5 * radius + self.gate):
                 continue  # the lips predicted apart: a blurred sticker, not two touching
-            middle = centres[mine[0]]
+            middle = centres[mine]
             two = np.stack([middle - 0.5 * offset, middle + 0.5 * offset])
             if lost == first:
                 two = two[::-1]
@@ -999,20 +998,13 @@ class _Tracker:
         est, area, peak, ok = est.copy(), area.copy(), peak.copy(), ok.copy()
         fitted = []
         for first, second, axis in pairs:
+            if ok[first] or ok[second] or self._pressed.get((first, second), 0) > 0:
+                continue
+            k = _merged_blob(blobs.centres, blobs.areas, free, pred, first, second,
+                             self.ref_area, self.reacquire, 2.5 * radius + self.gate)
+            if k < 0:
+                continue
             pair = [first, second]
-            if ok[pair].any() or self._pressed.get((first, second), 0) > 0:
-                continue
-            middle = 0.5 * (pred[first] + pred[second])
-            near = free & (_gaps(blobs.centres, middle[None])[:, 0] < self.reacquire) \
-                & (blobs.areas >= MERGED_AREA * self.ref_area[pair].mean())
-            if near.sum() != 1:
-                continue
-            k = int(np.flatnonzero(near)[0])
-            others = free & (blobs.areas >= 0.5 * self.ref_area[pair].min())
-            others[k] = False
-            reach = _gaps(blobs.centres[others], pred[pair])
-            if (reach < 2.5 * radius + self.gate).any():
-                continue  # another sticker there: the two may be apart, this one smeared
             offset = self.anchor[first][second] - self.anchor[first][first]
             if not np.isfinite(offset).all():
                 offset = pred[second] - pred[first]
@@ -1380,6 +1372,49 @@ def _gaps(a: np.ndarray, b: np.ndarray) -> np.ndarray:
             d = math.hypot(a[i, 0] - b[j, 0], a[i, 1] - b[j, 1])
             out[i, j] = d if np.isfinite(d) else np.inf
     return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _within(points: np.ndarray, centre: np.ndarray, reach: float) -> tuple[int, int]:
+    """How many of ``points`` (N, 2) px lie nearer than ``reach`` px to ``centre`` (2,) px,
+    and the first of them (-1: none)."""
+    count, first = 0, -1
+    for n in range(len(points)):
+        if math.hypot(points[n, 0] - centre[0], points[n, 1] - centre[1]) < reach:
+            count += 1
+            first = n if first < 0 else first
+    return count, first
+
+
+@numba.njit(cache=True, nogil=True)
+def _merged_blob(centres: np.ndarray, areas: np.ndarray, free: np.ndarray, pred: np.ndarray,
+                 first: int, second: int, ref_area: np.ndarray, gate: float,
+                 reach: float) -> int:
+    """For :meth:`_Tracker._split_lost_pairs`: the blob (``centres`` (N, 2) px, ``areas``
+    (N,) px², ``free`` (N,) bool: unclaimed) that may be the merged stickers of markers
+    ``first`` and ``second`` (predicted at ``pred`` (16, 2) px, usual areas ``ref_area``
+    (16,) px²): the only free one within ``gate`` px of their predictions' middle and of at
+    least :data:`MERGED_AREA` times their mean usual area. -1 where there is not exactly
+    one, or another free blob of at least half the smaller usual area lies within ``reach``
+    px of either prediction (the two may be apart, the blob one sticker smeared)."""
+    mx, my = 0.5 * (pred[first, 0] + pred[second, 0]), 0.5 * (pred[first, 1] + pred[second, 1])
+    merged = MERGED_AREA * ((ref_area[first] + ref_area[second]) / 2.0)
+    count, k = 0, -1
+    for n in range(len(centres)):
+        if (free[n] and math.hypot(centres[n, 0] - mx, centres[n, 1] - my) < gate
+                and areas[n] >= merged):
+            count += 1
+            k = n
+    if count != 1:
+        return -1
+    least = 0.5 * min(ref_area[first], ref_area[second])
+    for n in range(len(centres)):
+        if n == k or not free[n] or not areas[n] >= least:
+            continue
+        for i in (first, second):
+            if math.hypot(centres[n, 0] - pred[i, 0], centres[n, 1] - pred[i, 1]) < reach:
+                return -1
+    return k
 
 
 @numba.njit(cache=True, nogil=True)
@@ -2069,6 +2104,8 @@ def prepare_kernels() -> None:
         _nearest_its_own(ring, ring)
         _moved_on(ring, ring, _SAME_PART)
         _holders(ring, ring, half, 1.0)
+        _within(ring, ring[0], 1.0)
+        _merged_blob(ring, np.ones(N_MARKERS), half, ring, 0, 8, np.ones(N_MARKERS), 1.0, 1.0)
         _own_sticker_back(np.broadcast_to(ring, (N_MARKERS, N_MARKERS, 2)).copy(), 1.0, 0, 8,
                           ring, ring)
         _gaps(ring, ring)
