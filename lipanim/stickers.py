@@ -545,10 +545,10 @@ def _fit_pair(frame, centres, shapes, weights, iterations):
 
 @numba.njit(cache=True, nogil=True)
 def _pair_pixels(frame, x0, y0, x1, y1, weights, theta):
-    """The pixels of the box [x0, x1) × [y0, y1) within 3 px of either ellipse of ``theta``
-    (10,): their x, y (N,) px and coverage (N,): the colour projection less the box border's
-    median and 3 robust standard deviations, clipped at 0, over the 90th percentile of its
-    positive values (none: N = 0)."""
+    """The pixels of the box [x0, x1) × [y0, y1) less than 3.5 px outside either ellipse of
+    ``theta`` (10,) (3 px beyond its soft edge): their x, y (N,) px and coverage (N,): the
+    colour projection less the box border's median and 3 robust standard deviations,
+    clipped at 0, over the 90th percentile of its positive values (none: N = 0)."""
     nx, ny = x1 - x0, y1 - y0
     border = np.zeros(2 * nx + 2 * (ny - 2))
     k = 0
@@ -565,19 +565,21 @@ def _pair_pixels(frame, x0, y0, x1, y1, weights, theta):
     for n in range(len(border)):
         border[n] = abs(border[n] - background)
     threshold = background + 3.0 * 1.4826 * _select(border, middle)
-    px, py = np.zeros(nx * ny), np.zeros(nx * ny)
+    px, py, observed = np.zeros(nx * ny), np.zeros(nx * ny), np.zeros(nx * ny)
+    count = positive = 0
     for y in range(y0, y1):
         for x in range(x0, x1):
-            px[(y - y0) * nx + x - x0], py[(y - y0) * nx + x - x0] = x, y
-    near = _union(px, py, theta, 3.0) > 0
-    px, py = px[near], py[near]
-    observed = np.zeros(len(px))
-    positive = 0
-    for n in range(len(px)):
-        observed[n] = max(_colour(frame, int(py[n]), int(px[n]), weights) - threshold, 0.0)
-        positive += observed[n] > 0
+            if not (_outside(x, y, theta[0], theta[1], theta[2], theta[3], 0.0, theta[4]) < 3.5
+                    or _outside(x, y, theta[5], theta[6], theta[7], theta[8], 0.0, theta[9])
+                    < 3.5):
+                continue
+            px[count], py[count] = x, y
+            observed[count] = max(_colour(frame, y, x, weights) - threshold, 0.0)
+            positive += observed[count] > 0
+            count += 1
     if positive == 0:
         return px[:0], py[:0], observed[:0]
+    px, py, observed = px[:count], py[:count], observed[:count]
     values = observed[observed > 0].copy()
     rank = 0.9 * (len(values) - 1)  # np.percentile's linear interpolation
     low = int(math.floor(rank))
@@ -588,43 +590,31 @@ def _pair_pixels(frame, x0, y0, x1, y1, weights, theta):
 
 
 @numba.njit(cache=True, nogil=True)
-def _coverage(px, py, theta, first, grow=0.0):
-    """(N,): the soft coverage clip(½ + grow − distance outside, 0, 1) of the pixels at
-    ``px``, ``py`` (N,) px by the ellipse of ``theta[first:first + 5]`` grown by ``grow`` px."""
-    return _covered(px, py, theta, first, grow)[0]
-
-
-@numba.njit(cache=True, nogil=True)
-def _covered(px, py, theta, first, grow=0.0):
-    """(N,) :func:`_coverage` and (N,) px the distances outside the ellipse it comes from
-    (:func:`_outside`), kept for the Jacobian (:func:`_normal_equations`)."""
+def _covered(px, py, theta, first):
+    """(N,) the soft coverage clip(½ − distance outside, 0, 1) of the pixels at ``px``, ``py``
+    (N,) px by the ellipse of ``theta[first:first + 5]`` (:func:`_ellipse_parameters`), and
+    (N,) px those distances outside (:func:`_outside`), kept for the Jacobian
+    (:func:`_normal_equations`)."""
     out, distance = np.zeros(len(px)), np.zeros(len(px))
     for n in range(len(px)):
         d = _outside(px[n], py[n], theta[first], theta[first + 1], theta[first + 2],
                      theta[first + 3], 0.0, theta[first + 4])
         distance[n] = d
-        out[n] = min(max(0.5 + grow - d, 0.0), 1.0)
+        out[n] = min(max(0.5 - d, 0.0), 1.0)
     return out, distance
 
 
 @numba.njit(cache=True, nogil=True)
-def _union(px, py, theta, grow=0.0):
-    """(N,): the larger of the two ellipses' (``theta`` (10,): two :func:`_ellipse_parameters`)
-    soft coverages (:func:`_coverage`) of the pixels at ``px``, ``py`` (N,) px."""
-    return np.maximum(_coverage(px, py, theta, 0, grow), _coverage(px, py, theta, 5, grow))
-
-
-@numba.njit(cache=True, nogil=True)
 def _fit_union(px, py, observed, theta, iterations):
-    """Levenberg–Marquardt of :func:`_union` to ``observed`` (N,) coverage from ``theta``
-    (10,), forward-difference Jacobian (a parameter moves its own ellipse's coverage only),
-    at most ``iterations`` steps (stops when a step gains under 0.01 %): the fitted
-    parameters and the squared error."""
+    """Levenberg–Marquardt of the larger of the two ellipses' coverages (:func:`_covered`)
+    to ``observed`` (N,) coverage from ``theta`` (10,), forward-difference Jacobian (a
+    parameter moves its own ellipse's coverage only), at most ``iterations`` steps (stops
+    when a step gains under 0.01 %): the fitted parameters and the squared error."""
     steps = np.zeros(10)
     for p in range(10):
         steps[p] = 0.05 if p % 5 < 2 else abs(theta[p]) * 1e-3 + 1e-6
     (own0, far0), (own1, far1) = _covered(px, py, theta, 0), _covered(px, py, theta, 5)
-    model = np.maximum(own0, own1)  # = _union, its two halves kept for the Jacobian
+    model = np.maximum(own0, own1)  # its two halves kept for the Jacobian
     error = ((model - observed) ** 2).sum()
     damping = 1e-3
     for _ in range(iterations):

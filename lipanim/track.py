@@ -670,8 +670,9 @@ class _Tracker:
         one sticker is partly behind the other, and the refinement settles on what shows of
         it (clean: 0.35 px RMS refined, 0.24 fitted). Returns ``points`` (16, 2) px, those
         centres changed in place."""
+        both = (ok & (shared > 0)).tolist()
         for a, b in _LAYER_PAIRS + _ACROSS_PAIRS:
-            if not (ok[a] and ok[b] and shared[a] > 0 and shared[b] > 0):
+            if not (both[a] and both[b]):
                 continue
             pressed = (a, b) in _ACROSS_PAIRS
             if pressed and np.linalg.norm(points[a] - points[b]) >= 1.3 * self.radius:
@@ -737,6 +738,7 @@ class _Tracker:
         off = np.zeros(N_MARKERS, dtype=bool)
         if seen[ok].all():
             return off
+        ok, seen = ok.tolist(), seen.tolist()
         for a, b in _LAYER_PAIRS:
             for mine, other in ((a, b), (b, a)):
                 if not (ok[mine] and not seen[mine] and ok[other]):
@@ -761,10 +763,7 @@ class _Tracker:
         towards the other (the corner pairs, closed lips)."""
         if ok.all():
             return np.zeros(N_MARKERS, dtype=bool)
-        semi = ellipse_frames(self.shapes)[1]  # (16,) px
-        d = _gaps(est, pred)  # found j to lost k
-        over = (d < OVERLAP_FRACTION * (semi[:, None] + semi[None])) & ok[:, None] & ~ok[None]
-        return over.any(axis=1)
+        return _overlapping(est, pred, ok, ellipse_frames(self.shapes)[1])
 
     def _on_a_partners_blob(self, est: np.ndarray, ok: np.ndarray, blobs: Blobs) -> np.ndarray:
         """(16,) bool: found markers whose pair partner (:data:`_PAIRS`) is lost and whose blob
@@ -781,6 +780,7 @@ class _Tracker:
         nearest = d.argmin(axis=1)
         big = (d[np.arange(N_MARKERS), nearest] < self.radius) \
             & (blobs.areas[nearest] > BIG_BLOB * self.ref_area)
+        ok, big = ok.tolist(), big.tolist()
         for a, b, _ in _PAIRS:
             for mine, other in ((a, b), (b, a)):
                 if ok[mine] and not ok[other] and big[mine]:
@@ -812,6 +812,7 @@ class _Tracker:
         if len(c) == 0 or ok[_ROWS].all() or not ok[_ROWS].any():
             return drop
         owner = _holders(c, est, ok, 1.5 * self.radius)
+        ok = ok.tolist()  # Python's bools: read a hundred times
         for row in range(4):
             for step in (1, -1):
                 if not 0 <= row + step < 4:
@@ -883,7 +884,7 @@ class _Tracker:
         moved = (est - self.pos) @ self.level  # NaN where not seen
         tracked = ok & seen
         up, low = tracked[_UPPER], tracked[_LOWER]
-        if up.sum() < 2 or low.sum() < 2:
+        if np.count_nonzero(up) < 2 or np.count_nonzero(low) < 2:
             return drop
         slide = _median_of(moved[_LOWER[low], 0]) - _median_of(moved[_UPPER[up], 0])
         if abs(slide) > 0.5 * self.spacing:
@@ -1375,6 +1376,20 @@ def _gaps(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 @numba.njit(cache=True, nogil=True)
+def _overlapping(est: np.ndarray, pred: np.ndarray, ok: np.ndarray, semi: np.ndarray):
+    """(16,) bool: the found (``ok`` (16,)) markers at ``est`` (16, 2) px whose ellipses
+    (semi-major axes ``semi`` (16,) px) overlap those of lost ones at ``pred`` (16, 2) px:
+    centres nearer than :data:`OVERLAP_FRACTION` of the two's semi-axes summed."""
+    over = np.zeros(N_MARKERS, dtype=np.bool_)
+    for j in range(N_MARKERS):
+        for k in range(N_MARKERS):
+            if ok[j] and not ok[k] and math.hypot(est[j, 0] - pred[k, 0], est[j, 1] - pred[k, 1]) \
+                    < OVERLAP_FRACTION * (semi[j] + semi[k]):
+                over[j] = True
+    return over
+
+
+@numba.njit(cache=True, nogil=True)
 def _within(points: np.ndarray, centre: np.ndarray, reach: float) -> tuple[int, int]:
     """How many of ``points`` (N, 2) px lie nearer than ``reach`` px to ``centre`` (2,) px,
     and the first of them (-1: none)."""
@@ -1757,11 +1772,10 @@ def _split_merged_pairs(frame: np.ndarray, blobs: Blobs, cfg: TrackConfig) -> Bl
                                          weights=weights, reach=1.5)
     fitted = {}  # blob index: (its two stickers' centres (2, 2) px, their distance / radius)
     typical = _median(areas)
-    for j, m in enumerate(moments):
-        value, vector = np.linalg.eigh(m)
-        if value[1] < 2.0 * value[0] or areas[j] < DOUBLE_AREA * typical:
-            continue  # round: one sticker (a large one nearer the camera), not two apart;
-            # small: one sticker seen at a slant
+    for j in np.flatnonzero(areas >= DOUBLE_AREA * typical):  # smaller: one at a slant
+        value, vector = np.linalg.eigh(moments[j])
+        if value[1] < 2.0 * value[0]:
+            continue  # round: one sticker (a large one nearer the camera), not two apart
         radius = np.sqrt(areas[j] / 2.0 / np.pi)
         apart = 2.0 * np.sqrt(max(value[1] - radius ** 2 / 4.0, 0.0))
         start = centres[j] + np.outer([-0.5, 0.5], apart * vector[:, 1])
@@ -2105,6 +2119,7 @@ def prepare_kernels() -> None:
         _moved_on(ring, ring, _SAME_PART)
         _holders(ring, ring, half, 1.0)
         _within(ring, ring[0], 1.0)
+        _overlapping(ring, ring, half, np.ones(N_MARKERS))
         _merged_blob(ring, np.ones(N_MARKERS), half, ring, 0, 8, np.ones(N_MARKERS), 1.0, 1.0)
         _own_sticker_back(np.broadcast_to(ring, (N_MARKERS, N_MARKERS, 2)).copy(), 1.0, 0, 8,
                           ring, ring)
