@@ -643,6 +643,27 @@ def _fit_union(px, py, observed, theta, iterations):
 
 
 @numba.njit(cache=True, nogil=True)
+def _moved_rows(x, y, theta, first, steps, other, model, row):
+    """Fill ``row[first:first + 5]``: the forward differences of the model at pixel (x, y)
+    over the five parameters of the ellipse at ``theta[first:]``, the other's coverage
+    ``other`` and the ``model`` there given."""
+    cx, cy, l11, l21, l22 = theta[first], theta[first + 1], theta[first + 2], \
+        theta[first + 3], theta[first + 4]
+    s0, s1, s2, s3, s4 = steps[first], steps[first + 1], steps[first + 2], \
+        steps[first + 3], steps[first + 4]
+    d0 = _outside(x, y, cx + s0, cy, l11, l21, 0.0, l22)
+    d1 = _outside(x, y, cx, cy + s1, l11, l21, 0.0, l22)
+    d2 = _outside(x, y, cx, cy, l11 + s2, l21, 0.0, l22)
+    d3 = _outside(x, y, cx, cy, l11, l21 + s3, 0.0, l22)
+    d4 = _outside(x, y, cx, cy, l11, l21, 0.0, l22 + s4)
+    row[first] = (max(min(max(0.5 - d0, 0.0), 1.0), other) - model) / s0
+    row[first + 1] = (max(min(max(0.5 - d1, 0.0), 1.0), other) - model) / s1
+    row[first + 2] = (max(min(max(0.5 - d2, 0.0), 1.0), other) - model) / s2
+    row[first + 3] = (max(min(max(0.5 - d3, 0.0), 1.0), other) - model) / s3
+    row[first + 4] = (max(min(max(0.5 - d4, 0.0), 1.0), other) - model) / s4
+
+
+@numba.njit(cache=True, nogil=True)
 def _normal_equations(px, py, theta, steps, own0, own1, far0, far1, model, observed):
     """Jᵀ J (10, 10) and Jᵀ (observed − model) (10,) of the forward differences J (N, 10)
     of the model of :func:`_fit_union` (the ``model`` (N,), the larger of the ellipses'
@@ -652,21 +673,16 @@ def _normal_equations(px, py, theta, steps, own0, own1, far0, far1, model, obser
     the edge by hundredths of a px) has zero differences for that ellipse's parameters: only
     about one pixel in ten adds to the sums."""
     normal, gradient = np.zeros((10, 10)), np.zeros(10)
-    row, moved = np.zeros(10), np.zeros(5)
+    row = np.zeros(10)
     for n in range(len(px)):
         near0, near1 = -0.75 <= far0[n] <= 0.75, -0.75 <= far1[n] <= 0.75
         if not (near0 or near1):
             continue
         lo, hi = (0 if near0 else 5), (10 if near1 else 5)
-        for p in range(lo, hi):
-            first = 0 if p < 5 else 5
-            other = own1[n] if first == 0 else own0[n]
-            for q in range(5):
-                moved[q] = theta[first + q]
-            moved[p - first] = theta[p] + steps[p]
-            out = _outside(px[n], py[n], moved[0], moved[1], moved[2], moved[3], 0.0, moved[4])
-            cover = min(max(0.5 - out, 0.0), 1.0)
-            row[p] = (max(cover, other) - model[n]) / steps[p]
+        if near0:
+            _moved_rows(px[n], py[n], theta, 0, steps, own1[n], model[n], row)
+        if near1:
+            _moved_rows(px[n], py[n], theta, 5, steps, own0[n], model[n], row)
         residual = observed[n] - model[n]
         for p in range(lo, hi):
             gradient[p] += row[p] * residual

@@ -565,16 +565,10 @@ class _Tracker:
         cfg = self.cfg
         pred = self.predict()
         seen = np.isfinite(self.pos[:, 0])
-        # the search box holds a lip's thickness more: a lip that jumps that far must still
-        # show both of its layers, or its inner markers are matched to its outer stickers
-        thickness = np.linalg.norm(pred[_LAYERS[:, 0]] - pred[_LAYERS[:, 1]], axis=1).max()
-        margin = self.reacquire + 2 * self.radii.max() + 4 + thickness
-        x0 = max(int(pred[:, 0].min() - margin), 0)
-        y0 = max(int(pred[:, 1].min() - margin), 0)
-        x1 = min(int(pred[:, 0].max() + margin) + 1, self.w)
-        y1 = min(int(pred[:, 1].max() + margin) + 1, self.h)
-        lost = seen.sum() < N_MARKERS // 4  # the mouth was lost (covered): it may come back
-        if lost:  # anywhere, to be labelled afresh
+        x0, y0, x1, y1 = _search_box(pred, self.reacquire + 2 * self.radii.max() + 4, self.w,
+                                     self.h)
+        lost = np.count_nonzero(seen) < N_MARKERS // 4  # the mouth was lost (covered): it
+        if lost:  # may come back anywhere, to be labelled afresh
             x0, y0, x1, y1 = 0, 0, self.w, self.h
         blobs = Blobs(np.zeros((0, 2)), np.zeros(0))
         if x1 - x0 > 0 and y1 - y0 > 0:
@@ -640,8 +634,7 @@ class _Tracker:
         whole = ok & (shared <= 0) & (area >= 0.9 * self.ref_area)
         self.shapes[whole] = 0.5 * self.shapes[whole] + 0.5 * shape[whole]
         new = self._refit_overlapping(frame, new, ok, shared)
-        ratio = np.clip(area / self.ref_area, 0.0, 1.0)
-        conf = np.where(ok, ratio * (1.0 - 0.5 * np.clip(moved / gates, 0, 1) ** 2), 0.0)
+        conf = _confidence(ok & ~cut, area / self.ref_area, moved / gates)
         self.prev, self.pos = self.pos, new
         self.absent &= ~ok
         if ok.all():
@@ -650,14 +643,11 @@ class _Tracker:
             self.anchor[ok] = new
             # a pressed pair shows what one sticker leaves of the other, not its usual size
             usual = ok & ~_pressed_together(new, ok, 1.3 * self.radius)
-            self.ref_area[usual] = 0.95 * self.ref_area[usual] + 0.05 * np.minimum(
-                area[usual], 1.5 * self.ref_area[usual])
-            self.ref_peak[usual] = 0.95 * self.ref_peak[usual] + 0.05 * peak[usual]
-            self.radii = np.sqrt(self.ref_area / np.pi)
-            self.radius = float(_median(self.radii))
+            self.radius = _usual_sizes(self.ref_area, self.ref_peak, usual, area, peak,
+                                       self.radii)
         self._pressed = {pair: left - 1 for pair, left in self._pressed.items()
                          if left > 1 and not ok[list(pair)].any()}
-        return np.where(cut[:, None], np.nan, new), np.where(cut, 0.0, conf)
+        return np.where(cut[:, None], np.nan, new), conf
 
     def _refit_overlapping(self, frame, points, ok, shared) -> np.ndarray:
         """Fit the shapes of found pairs whose stickers overlap (the two layers of a corner
@@ -1272,6 +1262,7 @@ _PAIRS = [(0, 8, 0), (12, 4, 0), (1, 9, 1), (2, 10, 1), (3, 11, 1), (9, 15, 1), 
 _LAYER_PAIRS = [(a, b) for a, b, _ in _PAIRS if (a < 8) != (b < 8)]
 _LAYERS = np.array(_LAYER_PAIRS)
 _ACROSS_PAIRS = [(a, b) for a, b, _ in _PAIRS if a >= 8 and b >= 8]  # the lips' inner markers
+_ACROSS = np.array(_ACROSS_PAIRS)
 _MAY_PRESS = np.zeros((N_MARKERS, N_MARKERS), dtype=np.bool_)  # _ACROSS_PAIRS, both ways
 for _a, _b in _ACROSS_PAIRS:
     _MAY_PRESS[_a, _b] = _MAY_PRESS[_b, _a] = True
@@ -1292,6 +1283,7 @@ for _corners, _near in (([0, 8], [0, 8, 1, 7, 9, 15]), ([4, 12], [4, 12, 3, 5, 1
     _SAME_PART[np.ix_(_corners, _near)] = True
 
 
+@numba.njit(cache=True, nogil=True)
 def _pressed_together(points: np.ndarray, found: np.ndarray, within: float) -> np.ndarray:
     """(16,) bool: the found lips' inner markers of a column (:data:`_ACROSS_PAIRS`) at
     ``points`` (16, 2) px nearer to each other than ``within`` px (pressed together).
@@ -1299,11 +1291,41 @@ def _pressed_together(points: np.ndarray, found: np.ndarray, within: float) -> n
     Their areas and peaks are kept out of the markers' usual ones: on the clean sample the
     shrunken areas of its closures moved the tracker's radius and its left corner ended up
     to 2.8 px off (RMSE 0.146 → 0.135 px without them; the 56 sessions as before)."""
-    out = np.zeros(N_MARKERS, dtype=bool)
-    for a, b in _ACROSS_PAIRS:
-        if found[a] and found[b] and math.hypot(*(points[a] - points[b])) < within:
+    out = np.zeros(N_MARKERS, dtype=np.bool_)
+    for k in range(len(_ACROSS)):
+        a, b = _ACROSS[k, 0], _ACROSS[k, 1]
+        if found[a] and found[b] and math.hypot(points[a, 0] - points[b, 0],
+                                                points[a, 1] - points[b, 1]) < within:
             out[a] = out[b] = True
     return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _confidence(found: np.ndarray, area_ratio: np.ndarray, moved_ratio: np.ndarray):
+    """(16,) in [0, 1]: each ``found`` (16,) marker's confidence, its visible area over its
+    usual one ``area_ratio`` (16,) (at most 1) less half the square of how far it moved from
+    its prediction over its gate ``moved_ratio`` (16,) (at most 1); 0 for the lost."""
+    out = np.zeros(N_MARKERS)
+    for i in range(N_MARKERS):
+        if found[i]:
+            moved = min(max(moved_ratio[i], 0.0), 1.0)
+            out[i] = min(max(area_ratio[i], 0.0), 1.0) * (1.0 - 0.5 * (moved * moved))
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _usual_sizes(ref_area: np.ndarray, ref_peak: np.ndarray, usual: np.ndarray,
+                 area: np.ndarray, peak: np.ndarray, radii: np.ndarray) -> float:
+    """Move the ``usual`` (16,) markers' usual areas ``ref_area`` (16,) px² and peaks
+    ``ref_peak`` (16,) 5 % towards this frame's ``area`` (at most 1.5 times the usual) and
+    ``peak`` (16,), in place, with the equal-area ``radii`` (16,) px: the median radius, px."""
+    for i in range(N_MARKERS):
+        if usual[i]:
+            ref_area[i] = 0.95 * ref_area[i] + 0.05 * min(area[i], 1.5 * ref_area[i])
+            ref_peak[i] = 0.95 * ref_peak[i] + 0.05 * peak[i]
+        radii[i] = math.sqrt(ref_area[i] / math.pi)
+    ordered = np.sort(radii)
+    return 0.5 * (ordered[(N_MARKERS - 1) // 2] + ordered[N_MARKERS // 2])
 
 
 @numba.njit(cache=True, nogil=True)
@@ -1373,6 +1395,23 @@ def _gaps(a: np.ndarray, b: np.ndarray) -> np.ndarray:
             d = math.hypot(a[i, 0] - b[j, 0], a[i, 1] - b[j, 1])
             out[i, j] = d if np.isfinite(d) else np.inf
     return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _search_box(pred: np.ndarray, reach: float, width: int, height: int):
+    """(x0, y0, x1, y1) px, clipped to the image: the box round the predictions ``pred``
+    (16, 2) px grown by ``reach`` px and by the thickest predicted lip (its outer and inner
+    marker's distance, :data:`_LAYERS`): a lip that jumps that far must still show both of
+    its layers, or its inner markers are matched to its outer stickers."""
+    thickness = 0.0
+    for k in range(len(_LAYERS)):
+        dx = pred[_LAYERS[k, 0], 0] - pred[_LAYERS[k, 1], 0]
+        dy = pred[_LAYERS[k, 0], 1] - pred[_LAYERS[k, 1], 1]
+        thickness = max(thickness, math.sqrt(dx * dx + dy * dy))
+    margin = reach + thickness
+    return (max(int(pred[:, 0].min() - margin), 0), max(int(pred[:, 1].min() - margin), 0),
+            min(int(pred[:, 0].max() + margin) + 1, width),
+            min(int(pred[:, 1].max() + margin) + 1, height))
 
 
 @numba.njit(cache=True, nogil=True)
@@ -2120,6 +2159,11 @@ def prepare_kernels() -> None:
         _holders(ring, ring, half, 1.0)
         _within(ring, ring[0], 1.0)
         _overlapping(ring, ring, half, np.ones(N_MARKERS))
+        _search_box(ring, 1.0, 640, 480)
+        _pressed_together(ring, half, 1.0)
+        _confidence(half, np.ones(N_MARKERS), np.ones(N_MARKERS))
+        _usual_sizes(np.ones(N_MARKERS), np.ones(N_MARKERS), half, np.ones(N_MARKERS),
+                     np.ones(N_MARKERS), np.ones(N_MARKERS))
         _merged_blob(ring, np.ones(N_MARKERS), half, ring, 0, 8, np.ones(N_MARKERS), 1.0, 1.0)
         _own_sticker_back(np.broadcast_to(ring, (N_MARKERS, N_MARKERS, 2)).copy(), 1.0, 0, 8,
                           ring, ring)
