@@ -166,8 +166,8 @@ def label_markers(centres: np.ndarray) -> np.ndarray:
         raise ValueError(f"label_markers needs (16, 2) centres, got {centres.shape}")
     centres = _levelled(centres)
     outer = _outer_contour(centres)
-    inner = _others(N_MARKERS, outer)
-    return np.concatenate([_contour_order(centres, outer), _contour_order(centres, inner)])
+    return np.concatenate([_contour_order(centres, outer),
+                           _contour_order(centres, _others(N_MARKERS, outer))])
 
 
 def _others(count: int, members: np.ndarray) -> np.ndarray:
@@ -181,7 +181,8 @@ def _others(count: int, members: np.ndarray) -> np.ndarray:
 def _outer_contour(levelled: np.ndarray) -> np.ndarray:
     """(8,) sorted indices of the outer contour's markers among ``levelled`` (N, 2) px, N ≥ 8
     (see :func:`label_markers`)."""
-    q = (levelled - levelled.mean(axis=0)) / np.maximum(np.ptp(levelled, axis=0), 1e-9)
+    spread = np.maximum(levelled.max(axis=0) - levelled.min(axis=0), 1e-9)  # np.ptp
+    q = (levelled - levelled.sum(axis=0) / len(levelled)) / spread  # np.mean, as fast
     hull = cv2.convexHull(levelled.astype(np.float32), returnPoints=False).ravel().tolist()
     rest = [i for i in np.argsort(-np.abs(q[:, 1])).tolist() if i not in hull]
     while len(hull) < N_PER_CONTOUR:
@@ -357,10 +358,10 @@ def _levelled(centres: np.ndarray) -> np.ndarray:
 def _levelled_turn(centres: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(:func:`_levelled` ``centres`` (N, 2) px, the (2, 2) turn it applied to them less
     their mean)."""
-    turn = np.eye(2)
-    turned = centres - centres.mean(axis=0)
+    turn = _IDENTITY
+    turned = centres - centres.sum(axis=0) / len(centres)  # np.mean, as fast
     for _ in range(2):
-        step = _levelling(turned[np.argmin(turned[:, 0])], turned[np.argmax(turned[:, 0])])
+        step = _levelling(turned[turned[:, 0].argmin()], turned[turned[:, 0].argmax()])
         if step is _IDENTITY:  # level already
             break
         turned, turn = turned @ step, turn @ step
@@ -371,13 +372,13 @@ def _contour_order(centres: np.ndarray, members: np.ndarray) -> np.ndarray:
     """The 8 ``members`` in SPEC order: the leftmost and rightmost are the corners (0, 4); the
     other 6, sorted by x, pair up into left, middle and right columns, the upper (smaller y)
     of each pair on the upper lip (1, 2, 3), the other on the lower lip (7, 6, 5)."""
-    p = centres[members]
-    by_x = np.argsort(p[:, 0], kind="stable")
-    left, right, middle = by_x[0], by_x[-1], by_x[1:-1].reshape(3, 2)
-    upper_first = p[middle[:, 0], 1] <= p[middle[:, 1], 1]
-    upper = np.where(upper_first, middle[:, 0], middle[:, 1])
-    lower = np.where(upper_first, middle[:, 1], middle[:, 0])
-    return members[np.concatenate([[left], upper, [right], lower[::-1]])]
+    p = centres[members].tolist()  # Python's floats: eight points, a dozen steps
+    by_x = sorted(range(len(p)), key=lambda k: p[k][0])  # stable
+    upper, lower = [], []
+    for a, b in zip(by_x[1:-1:2], by_x[2:-1:2], strict=True):  # the columns, left to right
+        upper.append(a if p[a][1] <= p[b][1] else b)
+        lower.append(b if p[a][1] <= p[b][1] else a)
+    return members[[by_x[0], *upper, by_x[-1], *lower[::-1]]]
 
 
 # --------------------------------------------------------------------------------------------
