@@ -1344,6 +1344,7 @@ def _nearest_its_own(est: np.ndarray, pred: np.ndarray) -> np.ndarray:
     return own
 
 
+@numba.njit(cache=True, nogil=True)
 def _cut_short(measured: np.ndarray, usual: np.ndarray, shared: np.ndarray,
                small: np.ndarray) -> np.ndarray:
     """(16,) bool: stickers partly hidden, so their centres are off (reported lost).
@@ -1358,9 +1359,11 @@ def _cut_short(measured: np.ndarray, usual: np.ndarray, shared: np.ndarray,
     within 0.5 px). :data:`CUT_MAJOR` 0.88 → 0.9 in session 8: with the upper outer
     markers back alone (:meth:`_Tracker._held_by_its_row`) hard reported an occluded one at
     0.53 of its area and 0.894 of its long axis."""
-    semi_major = ellipse_frames(np.concatenate([measured, usual]))[1]
-    return (shared <= 0) & small & (semi_major[:len(measured)]
-                                    < CUT_MAJOR * semi_major[len(measured):])
+    semi_major, usual_semi_major = ellipse_frames(measured)[1], ellipse_frames(usual)[1]
+    cut = np.zeros(len(shared), dtype=np.bool_)
+    for i in range(len(shared)):
+        cut[i] = shared[i] <= 0 and small[i] and semi_major[i] < CUT_MAJOR * usual_semi_major[i]
+    return cut
 
 
 @numba.njit(cache=True, nogil=True)
@@ -2161,6 +2164,8 @@ def prepare_kernels() -> None:
         _within(ring, ring[0], 1.0)
         _overlapping(ring, ring, half, np.ones(N_MARKERS))
         _search_box(ring, 1.0, 640, 480)
+        shapes = np.broadcast_to(np.eye(2), (N_MARKERS, 2, 2)).copy()
+        _cut_short(shapes, shapes, np.zeros(N_MARKERS), half)
         _pressed_together(ring, half, 1.0)
         _confidence(half, np.ones(N_MARKERS), np.ones(N_MARKERS))
         _usual_sizes(np.ones(N_MARKERS), np.ones(N_MARKERS), half, np.ones(N_MARKERS),
