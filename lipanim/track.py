@@ -117,6 +117,7 @@ CUT_AREA = 0.9  # ... and that shows under this × its usual area (with CUT_MAJO
 # these (× the radius, × the offset when last seen) since it was lost took another's sticker
 PARTNER_RADII, PARTNER_SHARE = 3.0, 0.8
 RELABEL_BELOW = 10  # fewer found: labelled afresh from blobs with merged pairs split too
+PARTIAL_AGREE = 2  # tracked markers at least that must agree with a relabelling from 12-15
 DOUBLE_AREA = 0.7  # a blob under this × the median area is one sticker, not two merged
 ROW_HOLD = (2.0, 0.15)  # an outer upper marker's offset from a tracked neighbour kept: radii, share
 LEVEL_DEG = 1.0  # corners level within this (degrees): the image's axes are the mouth's
@@ -596,8 +597,11 @@ class _Tracker:
                 clean = None  # the geometry does not read as two lip contours: track
             elif lost:
                 pred = est  # labelled afresh: the predictions are where the mouth was
+        partial = None  # or 12-15 apart: from the geometry, with the tracked ones agreeing
+        if clean is None and seen.sum() < RELABEL_BELOW:
+            partial = self._labelled_partly(blobs, pred, seen)
         if clean is None:
-            pred = self._align(pred, seen, blobs)
+            pred = self._align(pred, seen, blobs) if partial is None else partial
             est, area, peak, shape, shared = refine_centres(  # a guessed place takes no pixel
                 frame, pred, self.shapes, weights=self.weights, reach=4.0, iterations=3,
                 caps=self.ref_peak, active=~self.absent)
@@ -649,6 +653,43 @@ class _Tracker:
         self._pressed = {pair: left - 1 for pair, left in self._pressed.items()
                          if left > 1 and not ok[list(pair)].any()}
         return np.where(cut[:, None], np.nan, new), conf
+
+    def _labelled_partly(self, blobs: Blobs, pred: np.ndarray, seen: np.ndarray):
+        """(16, 2) px: where 12-15 clean blobs (:func:`_clean_of`) put each marker, read by
+        :func:`label_partial` (the missing ones where it expects them), to track from there;
+        None where they do not read so, where one of a pair (:data:`_PAIRS`) is found on a
+        blob over :data:`BIG_BLOB` times its usual area while the other is missing (two
+        stickers merged: a corner pair, its outer marker taken for both), or unless every
+        marker tracked in the last frame (``seen`` (16,), at least :data:`PARTIAL_AGREE`) is
+        found within its gate of its prediction ``pred`` (16, 2) px.
+
+        An occluder that hid most of the mouth while it moved leaves the tracker's
+        predictions of the hidden markers from the few it kept, often tens of px off; where
+        the mouth then never shows 16 apart (lips curled in: the other face shows at most
+        14), they were lost until it did (`lipanim synth --model data/models/mediapipe.ply
+        --fps 25 --duration 4 --seed 7002 --fast --occlusion --noise`: 14 in view, 2 found,
+        for 15 frames). With this, that session's detection 0.50 → 0.70; on the 56
+        sessions 0.9031 → 0.9044, identity swaps 9 → 8, hidden markers reported 400 → 394.
+        Without the merged-pair refusal a corner pair merged into one blob was labelled as
+        one marker, the other lost (stress blur05: detection −0.8 points); taking the rest
+        then, and leaving the pair to the tracker, cost one swap (stress b1)."""
+        tracked = np.flatnonzero(seen)
+        sized = _clean_of(blobs, N_MARKERS - 4)
+        if sized is None or len(sized.areas) >= N_MARKERS or len(tracked) < PARTIAL_AGREE:
+            return None
+        read = label_partial(sized.centres, self.radius)
+        if read is None:
+            return None
+        order, places = read
+        for a, b, _ in _PAIRS:
+            for mine, other in ((a, b), (b, a)):
+                if (order[mine] >= 0 and order[other] < 0 and sized.areas[order[mine]]
+                        > BIG_BLOB * self.ref_area[mine]):
+                    return None
+        if ((order[tracked] < 0).any()
+                or (np.linalg.norm(places[tracked] - pred[tracked], axis=1) > self.gate).any()):
+            return None
+        return places
 
     def _refit_overlapping(self, frame, points, ok, shared) -> np.ndarray:
         """Fit the shapes of found pairs whose stickers overlap (the two layers of a corner

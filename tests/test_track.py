@@ -828,6 +828,56 @@ def test_a_mouth_found_again_with_its_lips_pressed_is_labelled_with_the_pairs_sp
     assert result["rmse_px_all"] < 0.1 and result["detection_rate"] > 0.9
 
 
+def test_markers_lost_under_an_occluder_are_labelled_again_from_fourteen(monkeypatch):
+    """An occluder hides all but the lower lip's left four markers for 10 frames while the
+    upper lip rises 45 px, and the mouth never again shows all 16 (the upper inner side
+    markers curled in): the predictions of the hidden ones, from the four tracked, are too
+    far off to find them, so they are labelled afresh from the 14 in view (label_partial),
+    the four tracked agreeing (before: 0.71 of the visible found after the occluder)."""
+    truth = mouth_motion(60, seed=1)
+    rise = np.clip((np.arange(60) - 30) / 8.0, 0, 1) * 45.0
+    truth[:, [1, 2, 3, 9, 10, 11], 1] -= rise[:, None]
+    truth[:, [0, 4, 8, 12], 1] -= 0.5 * rise[:, None]
+    visible = np.ones(truth.shape[:2], dtype=bool)
+    visible[30:40] = False
+    visible[30:40, [6, 7, 14, 15]] = True
+    visible[40:, [9, 11]] = False
+    frames = render(truth, visible, noise=2.0)
+    points, _ = tr.track(frames, config=TrackConfig())
+    after = evaluate(points[40:], truth[40:], visible[40:])
+    assert after["detection_rate"] > 0.9 and after["identity_swaps"] == 0
+    assert after["false_detections"] == 0 and after["rmse_px_all"] < 0.05
+    monkeypatch.setattr(tr._Tracker, "_labelled_partly", lambda self, *args: None)
+    points, _ = tr.track(frames, config=TrackConfig())
+    assert evaluate(points[40:], truth[40:], visible[40:])["detection_rate"] < 0.8
+
+
+def test_a_merged_pair_beside_a_missing_partner_is_not_labelled_from_a_partial_view():
+    """15 blobs of which one is a corner pair merged: label_partial reads the merged blob as
+    the outer corner and the inner one as missing; the tracker refuses that reading."""
+    truth = mouth_motion(1, seed=1)[0]
+    frame = render(truth[None])[0]
+    cfg = TrackConfig()
+    blobs = st.detect_blobs(frame, cfg)
+    tracker = tr._Tracker(frame.shape, tr._labelled(frame, blobs, cfg), cfg)
+    seen = np.ones(16, dtype=bool)
+    keep = np.ones(16, dtype=bool)
+    keep[[9, 11]] = False  # 14 apart, read by label_partial
+    order = tr.label_markers(blobs.centres)
+    fourteen = st.Blobs(blobs.centres[order][keep], blobs.areas[order][keep])
+    places = tracker._labelled_partly(fourteen, truth, seen & keep)
+    assert places is not None and np.abs(places[keep] - truth[keep]).max() < 0.5
+    off = truth + [1.5 * tracker.gate, 0.0]  # the tracked ones predicted elsewhere
+    assert tracker._labelled_partly(fourteen, off, seen & keep) is None
+    merged = keep.copy()
+    merged[8] = False  # inner_0 merged into outer_0's blob (stickers placed close)
+    centres, areas = blobs.centres[order].copy(), blobs.areas[order].copy()
+    centres[0], areas[0] = truth[0] + [4.0, 0.0], 2.2 * tracker.ref_area[0]
+    fifteen = st.Blobs(centres[merged], areas[merged])
+    assert tr.label_partial(fifteen.centres, tracker.radius) is not None
+    assert tracker._labelled_partly(fifteen, truth, seen & merged) is None
+
+
 def test_smoothing_has_no_lag_and_keeps_gaps():
     t = np.arange(40.0)
     points = np.zeros((40, 16, 2))
