@@ -36,7 +36,7 @@ class Blobs:
 
 def warm_up() -> None:
     """Run every kernel once, on two touching discs in a small frame: the first use after an
-    install compiles them (6-40 s), later ones load them from numba's cache on disk."""
+    install compiles them (6-55 s), later ones load them from numba's cache on disk."""
     ys, xs = np.mgrid[:32, :48]
     frame = np.full((32, 48, 3), (222, 171, 143), dtype=np.uint8)
     centres = np.array([[18.0, 16.0], [29.0, 16.0]])

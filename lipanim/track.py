@@ -295,10 +295,15 @@ def _depths_inside(outer: np.ndarray) -> np.ndarray:
     """(8,) px: how far each marker of the outer contour ``outer`` (8, 2) px (SPEC order, in
     the mouth's own axes) lies inside the line through its two neighbours on it (negative:
     beyond it); 0 for the corners."""
+    p = outer.tolist()  # Python's floats: np.interp on two points, as it computes them
     depth = np.zeros(N_PER_CONTOUR)
     for j in (1, 2, 3, 5, 6, 7):
-        ends = outer[sorted([j - 1, (j + 1) % N_PER_CONTOUR], key=lambda i: outer[i, 0])]
-        depth[j] = (1.0 if j < 4 else -1.0) * (outer[j, 1] - np.interp(outer[j, 0], *ends.T))
+        (x0, y0), (x1, y1) = p[j - 1], p[(j + 1) % N_PER_CONTOUR]
+        if x1 < x0:
+            (x0, y0), (x1, y1) = (x1, y1), (x0, y0)
+        x = p[j][0]
+        line = y1 if x >= x1 else y0 if x <= x0 else (y1 - y0) / (x1 - x0) * (x - x0) + y0
+        depth[j] = (1.0 if j < 4 else -1.0) * (p[j][1] - line)
     return depth
 
 
@@ -2180,10 +2185,10 @@ def summary_text(points: np.ndarray, confidence: np.ndarray) -> str:
 
 def prepare_kernels() -> None:
     """Compile (or load from the cache) the tracking kernels before the first frame, saying
-    so when that takes over 2 s (the first use after an install: 6-40 s; loading them from
+    so when that takes over 2 s (the first use after an install: 6-55 s; loading them from
     the cache takes ~0.4 s)."""
     notice = threading.Timer(2.0, log.info,
-                             ["compiling the tracking kernels (once per install, up to ~40 s)"])
+                             ["compiling the tracking kernels (once per install, up to ~1 min)"])
     notice.start()
     try:
         warm_up()

@@ -1130,6 +1130,26 @@ def test_eval_rejects_bad_truth(run, tmp_path):
     assert result.exit_code == 2 and "expected 'lipanim.truth'" in result.stderr
 
 
+def test_the_contour_depths_are_numpys_interpolation_to_the_bit():
+    """:func:`_depths_inside` interpolates the line through a marker's two neighbours in
+    Python's floats; it gives np.interp's values exactly, ties in x included."""
+    def with_numpy(outer):
+        depth = np.zeros(8)
+        for j in (1, 2, 3, 5, 6, 7):
+            ends = outer[sorted([j - 1, (j + 1) % 8], key=lambda i: outer[i, 0])]
+            depth[j] = (1.0 if j < 4 else -1.0) * (outer[j, 1]
+                                                   - np.interp(outer[j, 0], *ends.T))
+        return depth
+    rng = np.random.default_rng(0)
+    for k in range(3000):
+        outer = rng.normal(size=(8, 2)) * 50
+        if k % 3 == 0:
+            outer = np.round(outer / 10)  # ties in x
+        if k % 7 == 0:
+            outer[1, 0] = outer[0, 0] = outer[2, 0]
+        assert np.array_equal(tr._depths_inside(outer), with_numpy(outer))
+
+
 def test_the_compiled_assignment_pairs_as_scipys_does():
     """The tracker's compiled assignment (inside its compiled alignment) gives the pairs of
     scipy.optimize.linear_sum_assignment on gated distance costs, square and rectangular
