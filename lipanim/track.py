@@ -682,6 +682,9 @@ class _Tracker:
         sized = _clean_of(blobs, N_MARKERS - 4)
         if sized is None or len(sized.areas) >= N_MARKERS or len(tracked) < PARTIAL_AGREE:
             return None
+        gaps = np.linalg.norm(sized.centres[None] - pred[tracked][:, None], axis=-1)
+        if (gaps.min(axis=1) > self.gate).any():
+            return None  # a tracked one with no blob within its gate cannot agree
         read = label_partial(sized.centres, self.radius)
         if read is None:
             return None
