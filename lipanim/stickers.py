@@ -644,9 +644,10 @@ def _fit_union(px, py, observed, theta, iterations):
 
 @numba.njit(cache=True, nogil=True)
 def _moved_rows(x, y, theta, first, steps, other, model, row):
-    """Fill ``row[first:first + 5]``: the forward differences of the model at pixel (x, y)
-    over the five parameters of the ellipse at ``theta[first:]``, the other's coverage
-    ``other`` and the ``model`` there given."""
+    """Fill ``row[first:first + 5]`` with the forward differences, over the five parameters
+    of the ellipse at ``theta[first:]`` moved by ``steps[first:]``, of the model at pixel
+    (x, y), given the other ellipse's coverage ``other`` and the ``model`` there (the five
+    moved ellipses written out: independent, they run side by side)."""
     cx, cy, l11, l21, l22 = theta[first], theta[first + 1], theta[first + 2], \
         theta[first + 3], theta[first + 4]
     s0, s1, s2, s3, s4 = steps[first], steps[first + 1], steps[first + 2], \

@@ -574,8 +574,9 @@ class _Tracker:
         seen = np.isfinite(self.pos[:, 0])
         x0, y0, x1, y1 = _search_box(pred, self.reacquire + 2 * self.radii.max() + 4, self.w,
                                      self.h)
-        lost = np.count_nonzero(seen) < N_MARKERS // 4  # the mouth was lost (covered): it
-        if lost:  # may come back anywhere, to be labelled afresh
+        # the mouth was lost (covered): it may come back anywhere, to be labelled afresh
+        lost = np.count_nonzero(seen) < N_MARKERS // 4
+        if lost:
             x0, y0, x1, y1 = 0, 0, self.w, self.h
         blobs = Blobs(np.zeros((0, 2)), np.zeros(0))
         if x1 - x0 > 0 and y1 - y0 > 0:
@@ -602,7 +603,7 @@ class _Tracker:
                 clean = None  # the geometry does not read as two lip contours: track
             elif lost:
                 pred = est  # labelled afresh: the predictions are where the mouth was
-        partial = None  # or 12-15 apart: from the geometry, with the tracked ones agreeing
+        partial = None  # 12-15 apart labelled from the geometry, the tracked ones agreeing
         if clean is None and seen.sum() < RELABEL_BELOW:
             partial = self._labelled_partly(blobs, pred, seen)
         if clean is None:
