@@ -1863,12 +1863,16 @@ def _split_merged_pairs(frame: np.ndarray, blobs: Blobs, cfg: TrackConfig) -> Bl
     weights = colour_weights(cfg.marker_colour)
     _, _, _, moments, _ = refine_centres(frame, centres, circle_shapes(np.sqrt(areas / np.pi)),
                                          weights=weights, reach=1.5)
-    fitted = {}  # blob index: (its two stickers' centres (2, 2) px, their distance / radius)
     typical = _median(areas)
+    elongated = []  # (blob, its moments' eigenvalues and eigenvectors)
     for j in np.flatnonzero(areas >= DOUBLE_AREA * typical):  # smaller: one at a slant
         value, vector = np.linalg.eigh(moments[j])
-        if value[1] < 2.0 * value[0]:
-            continue  # round: one sticker (a large one nearer the camera), not two apart
+        if value[1] >= 2.0 * value[0]:  # round: one sticker (a large one nearer the camera)
+            elongated.append((j, value, vector))
+    if len(elongated) < missing:
+        return None  # too few to split, before fitting any
+    fitted = {}  # blob index: (its two stickers' centres (2, 2) px, their distance / radius)
+    for j, value, vector in elongated:
         radius = np.sqrt(areas[j] / 2.0 / np.pi)
         apart = 2.0 * np.sqrt(max(value[1] - radius ** 2 / 4.0, 0.0))
         start = centres[j] + np.outer([-0.5, 0.5], apart * vector[:, 1])
