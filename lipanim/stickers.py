@@ -306,6 +306,13 @@ def _outside(x, y, cx, cy, u00, u01, u10, u11):
 
 
 @numba.njit(cache=True, nogil=True)
+def _soft(outside):
+    """A pixel's soft coverage clip(½ − ``outside``, 0, 1) by an ellipse it lies ``outside``
+    px outside of (:func:`_outside`)."""
+    return min(max(0.5 - outside, 0.0), 1.0)
+
+
+@numba.njit(cache=True, nogil=True)
 def _outside_z(z1, z2, u00, u01, u10, u11):
     """:func:`_outside` of the pixel whose image on the unit disc is z = U (p − c)."""
     rho = math.sqrt(z1 * z1 + z2 * z2) + 1e-6
@@ -444,7 +451,7 @@ def _refine(frame, weights, centres, shapes, active, iterations, reach, overlap_
                         out = _outside_z(z1, z2, u00, u01, u10, u11)
                         if out > grow:
                             continue
-                        own = min(max(0.5 - out, 0.0), 1.0)
+                        own = _soft(out)
                     others = 0.0  # the most any neighbour covers it
                     for q in range(k):
                         j = near[q]
@@ -600,7 +607,7 @@ def _covered(px, py, theta, first):
         d = _outside(px[n], py[n], theta[first], theta[first + 1], theta[first + 2],
                      theta[first + 3], 0.0, theta[first + 4])
         distance[n] = d
-        out[n] = min(max(0.5 - d, 0.0), 1.0)
+        out[n] = _soft(d)
     return out, distance
 
 
@@ -657,11 +664,11 @@ def _moved_rows(x, y, theta, first, steps, other, model, row):
     d2 = _outside(x, y, cx, cy, l11 + s2, l21, 0.0, l22)
     d3 = _outside(x, y, cx, cy, l11, l21 + s3, 0.0, l22)
     d4 = _outside(x, y, cx, cy, l11, l21, 0.0, l22 + s4)
-    row[first] = (max(min(max(0.5 - d0, 0.0), 1.0), other) - model) / s0
-    row[first + 1] = (max(min(max(0.5 - d1, 0.0), 1.0), other) - model) / s1
-    row[first + 2] = (max(min(max(0.5 - d2, 0.0), 1.0), other) - model) / s2
-    row[first + 3] = (max(min(max(0.5 - d3, 0.0), 1.0), other) - model) / s3
-    row[first + 4] = (max(min(max(0.5 - d4, 0.0), 1.0), other) - model) / s4
+    row[first] = (max(_soft(d0), other) - model) / s0
+    row[first + 1] = (max(_soft(d1), other) - model) / s1
+    row[first + 2] = (max(_soft(d2), other) - model) / s2
+    row[first + 3] = (max(_soft(d3), other) - model) / s3
+    row[first + 4] = (max(_soft(d4), other) - model) / s4
 
 
 @numba.njit(cache=True, nogil=True)

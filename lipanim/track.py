@@ -447,7 +447,7 @@ def _from_anchors(pred: np.ndarray, seen: np.ndarray, anchors: np.ndarray,
         others = np.flatnonzero(both)
         if len(group) > 0:  # moved as the markers of its own part of the lips moved
             for axis in range(2):
-                out[j, axis] = anchor[j, axis] + _median_of(pred[group, axis]
+                out[j, axis] = anchor[j, axis] + _median(pred[group, axis]
                                                             - anchor[group, axis])
         elif len(others) >= 2:
             d2 = ((anchor[others] - anchor[j]) ** 2).sum(axis=1)
@@ -583,7 +583,8 @@ class _Tracker:
             blobs = detect_blobs(frame, cfg, roi=(x0, y0, x1, y1), stride=self.stride)
         gates = np.where(seen, self.gate, self.reacquire)
         clean = clean_blobs(blobs)
-        if clean is None and seen.sum() < RELABEL_BELOW:  # every other frame while it fails
+        few = np.count_nonzero(seen) < RELABEL_BELOW  # tracked: labelled afresh where it can
+        if clean is None and few:  # every other frame while it fails
             if self._split_skip:  # (its fits take a millisecond)
                 self._split_skip = False
             else:
@@ -604,7 +605,7 @@ class _Tracker:
             elif lost:
                 pred = est  # labelled afresh: the predictions are where the mouth was
         partial = None  # 12-15 apart labelled from the geometry, the tracked ones agreeing
-        if clean is None and seen.sum() < RELABEL_BELOW:
+        if clean is None and few:
             partial = self._labelled_partly(blobs, pred, seen)
         if clean is None:
             pred = self._align(pred, seen, blobs) if partial is None else partial
@@ -690,11 +691,9 @@ class _Tracker:
         if read is None:
             return None
         order, places = read
-        for a, b, _ in _PAIRS:
-            for mine, other in ((a, b), (b, a)):
-                if (order[mine] >= 0 and order[other] < 0 and sized.areas[order[mine]]
-                        > BIG_BLOB * self.ref_area[mine]):
-                    return None
+        found = order >= 0
+        if (_without_its_partner(found) & (sized.areas[order] > BIG_BLOB * self.ref_area)).any():
+            return None
         if ((order[tracked] < 0).any()
                 or (np.linalg.norm(places[tracked] - pred[tracked], axis=1) > self.gate).any()):
             return None
@@ -814,19 +813,13 @@ class _Tracker:
         to the other). With the stiller labelled frame (:func:`_first_good`) and the row
         check's tolerance (:meth:`_shifted_a_row`) this takes the identity swaps on 30
         sessions (samples, stress, other face, real motion) from 15 to none (docs/tracking.md)."""
-        drop = np.zeros(N_MARKERS, dtype=bool)
         if len(blobs.centres) == 0 or ok.all():
-            return drop
+            return np.zeros(N_MARKERS, dtype=bool)
         d = _gaps(est, blobs.centres)  # (16, N)
         nearest = d.argmin(axis=1)
         big = (d[np.arange(N_MARKERS), nearest] < self.radius) \
             & (blobs.areas[nearest] > BIG_BLOB * self.ref_area)
-        ok, big = ok.tolist(), big.tolist()
-        for a, b, _ in _PAIRS:
-            for mine, other in ((a, b), (b, a)):
-                if ok[mine] and not ok[other] and big[mine]:
-                    drop[mine] = True
-        return drop
+        return _without_its_partner(ok) & big
 
     def _shifted_a_row(self, est: np.ndarray, ok: np.ndarray, blobs: Blobs) -> np.ndarray:
         """(16,) bool: found markers of a row that may have taken the next row's stickers.
@@ -927,7 +920,7 @@ class _Tracker:
         up, low = tracked[_UPPER], tracked[_LOWER]
         if np.count_nonzero(up) < 2 or np.count_nonzero(low) < 2:
             return drop
-        slide = _median_of(moved[_LOWER[low], 0]) - _median_of(moved[_UPPER[up], 0])
+        slide = _median(moved[_LOWER[low], 0]) - _median(moved[_UPPER[up], 0])
         if abs(slide) > 0.5 * self.spacing:
             drop[_LOWER] = ok[_LOWER]
         return drop
@@ -1113,7 +1106,7 @@ def _aligned(pred: np.ndarray, seen: np.ndarray, centres: np.ndarray, spacing: f
     rows, cols, residual = _matches(current, centres, radius)
     if len(rows) < 8:
         return current
-    before = _median_of(residual)
+    before = _median(residual)
     fitted = current
     for _ in range(2):
         fitted = _shape_fit(mean, basis, rows, centres[cols],
@@ -1121,14 +1114,17 @@ def _aligned(pred: np.ndarray, seen: np.ndarray, centres: np.ndarray, spacing: f
         rows, cols, residual = _matches(fitted, centres, radius)
         if len(rows) < 8:
             return current
-    return fitted if _median_of(residual) < before else current
+    return fitted if _median(residual) < before else current
 
 
 @numba.njit(cache=True, nogil=True)
-def _median_of(values: np.ndarray) -> float:
-    """The median of ``values`` (N,), N >= 1 (as :func:`_median`)."""
+def _median(values: np.ndarray) -> float:
+    """The median of ``values`` (N,) (np.median's value, several times faster for the
+    tracker's few values; NaN for none)."""
     ordered = np.sort(values)
     n = len(ordered)
+    if n == 0:
+        return np.nan
     return 0.5 * (ordered[(n - 1) // 2] + ordered[n // 2])
 
 
@@ -1332,6 +1328,16 @@ for _lip in (_UPPER, _LOWER):
     _SAME_PART[np.ix_(_lip, _lip)] = True
 for _corners, _near in (([0, 8], [0, 8, 1, 7, 9, 15]), ([4, 12], [4, 12, 3, 5, 11, 13])):
     _SAME_PART[np.ix_(_corners, _near)] = True
+
+
+def _without_its_partner(found: np.ndarray) -> np.ndarray:
+    """(16,) bool: the ``found`` (16,) markers whose partner in a pair (:data:`_PAIRS`) is
+    not."""
+    alone, found = np.zeros(N_MARKERS, dtype=bool), found.tolist()
+    for a, b, _ in _PAIRS:
+        alone[a] |= found[a] and not found[b]
+        alone[b] |= found[b] and not found[a]
+    return alone
 
 
 @numba.njit(cache=True, nogil=True)
@@ -1667,16 +1673,6 @@ def _weighted_affine(src: np.ndarray, dst: np.ndarray, w: np.ndarray):
     return linear, shift, True
 
 
-def _median(values: np.ndarray, axis: int = 0):
-    """The median along ``axis`` (np.median, ~10 times faster for the tracker's few values)."""
-    ordered = np.sort(values, axis=axis)
-    n = ordered.shape[axis]
-    if axis == 0:
-        return 0.5 * (ordered[(n - 1) // 2] + ordered[n // 2])
-    return 0.5 * (np.take(ordered, (n - 1) // 2, axis=axis) + np.take(ordered, n // 2,
-                                                                        axis=axis))
-
-
 @numba.njit(cache=True, nogil=True)
 def _moved_on(pos: np.ndarray, prev: np.ndarray, same_part: np.ndarray) -> np.ndarray:
     """(16, 2) px: the markers at ``pos`` (16, 2) px (NaN: lost) moved on at constant velocity
@@ -1694,7 +1690,7 @@ def _moved_on(pos: np.ndarray, prev: np.ndarray, same_part: np.ndarray) -> np.nd
             group = np.flatnonzero(moving & same_part[j])
             if len(group) > 0:
                 for axis in range(2):
-                    pred[j, axis] += _median_of(pos[group, axis] - prev[group, axis])
+                    pred[j, axis] += _median(pos[group, axis] - prev[group, axis])
     return pred
 
 
@@ -1706,13 +1702,13 @@ def _lips_apart(pred: np.ndarray, velocity: np.ndarray, slack: float) -> np.ndar
     snap shut stop at each other, but constant velocity carries them on through: tens of
     px, enough to match each lip's inner markers to its outer stickers. Each lip goes back
     by its share of the closing speed (``velocity`` (16, 2) px/frame, NaN where unknown)."""
-    overlap = _median_of(pred[_INNER_UPPER, 1] - pred[_INNER_LOWER, 1])  # > 0: crossed
+    overlap = _median(pred[_INNER_UPPER, 1] - pred[_INNER_LOWER, 1])  # > 0: crossed
     if not overlap > slack:
         return pred
     upper_speed, lower_speed = velocity[_UPPER, 1], velocity[_LOWER, 1]
     upper_known, lower_known = np.isfinite(upper_speed), np.isfinite(lower_speed)
-    down = _median_of(upper_speed[upper_known]) if upper_known.any() else 0.0
-    up = -_median_of(lower_speed[lower_known]) if lower_known.any() else 0.0
+    down = _median(upper_speed[upper_known]) if upper_known.any() else 0.0
+    up = -_median(lower_speed[lower_known]) if lower_known.any() else 0.0
     upper, lower = max(down, 0.0), max(up, 0.0)
     if upper + lower <= 0:
         upper = lower = 1.0
@@ -1774,8 +1770,8 @@ def _moves_with_its_lip(motion: np.ndarray, ok: np.ndarray, apart: float = 3.0):
         return keep
     up, down = np.zeros(2), np.zeros(2)
     for axis in range(2):
-        up[axis] = _median_of(motion[_UPPER[known[_UPPER]], axis])
-        down[axis] = _median_of(motion[_LOWER[known[_LOWER]], axis])
+        up[axis] = _median(motion[_UPPER[known[_UPPER]], axis])
+        down[axis] = _median(motion[_LOWER[known[_LOWER]], axis])
     if math.hypot(up[0] - down[0], up[1] - down[1]) < 2 * apart:
         return keep
     for lip, own, other in ((_UPPER, up, down), (_LOWER, down, up)):
