@@ -111,7 +111,7 @@ OVERLAP_FRACTION = 0.8  # found and lost stickers nearer than this × their semi
 STILL_RADII = 2.0  # the labelled frame's stickers moved under this × their radius a frame
 MERGED_AREA = 1.5  # a blob of this times a sticker's usual area is two stickers merged
 BIG_BLOB = 2.0  # a found marker whose partner is lost, on a blob of this × its area: unsure
-CUT_MAJOR = 0.9  # a sticker whose image's long axis is shorter than this × its own: cut off
+CUT_MAJOR = 0.85  # a sticker whose image's long axis is shorter than this × its own: cut off
 CUT_AREA = 0.9  # ... and that shows under this × its usual area (with CUT_MAJOR: partly hidden)
 # a marker found again whose offset from its layer partner changed by more than both of
 # these (× the radius, × the offset when last seen) since it was lost took another's sticker
@@ -1414,7 +1414,16 @@ def _cut_short(measured: np.ndarray, usual: np.ndarray, shared: np.ndarray,
     markers (112 more than 2 px off) and 91 visible ones (80 more than 2 px off, none
     within 0.5 px). :data:`CUT_MAJOR` 0.88 → 0.9 in session 8: with the upper outer
     markers back alone (:meth:`_Tracker._held_by_its_row`) hard reported an occluded one at
-    0.53 of its area and 0.894 of its long axis."""
+    0.53 of its area and 0.894 of its long axis. 0.9 → 0.85 in session 18: on the
+    curved lips of a third independent generator (3D, in perspective) whole stickers show
+    their long axes 10–15 % short, and half of the visible markers it missed with their
+    areas and contrasts whole were dropped here, 99 % of them over 90 % visible and within
+    0.2 px; with 0.85 its 12 sessions' detection 0.882 → 0.902, session 15's two sets'
+    0.958 → 0.961 and 0.831 → 0.850, with the same swaps and the same hidden markers
+    reported on all three (one more on the new set); on lipanim's own synthetic sessions
+    with MediaPipe's face its inner corners in the creases are reported hidden more (the
+    56 sessions 394 → 440, 2.2 px off), and `make perturb` hard scaled by 2 has a swap
+    more (outer_0 on inner_0's sticker for two frames)."""
     semi_major, usual_semi_major = ellipse_frames(measured)[1], ellipse_frames(usual)[1]
     cut = np.zeros(len(shared), dtype=np.bool_)
     for i in range(len(shared)):

@@ -912,7 +912,8 @@ def _ellipse_image(semi_x: float, semi_y: float, *, cut_right: float = np.inf) -
 def test_a_sticker_cut_across_its_long_axis_is_reported_lost_but_a_slanted_one_is_not():
     """A disc seen at a slant keeps its long axis: turned further it shows less area, but
     its image's long axis stays; an edge across the long axis shortens it (the centre of
-    what shows is then off). Usual shape: a 7 × 4.2 px ellipse (a sticker at a slant)."""
+    what shows is then off); nor does one seen smaller, farther away on the curved lip.
+    Usual shape: a 7 × 4.2 px ellipse (a sticker at a slant)."""
     usual = np.diag([7.0 ** 2 / 4, 4.2 ** 2 / 4])[None]
     weights = st.colour_weights("green")
     centre = np.array([[20.0, 20.0]])
@@ -931,6 +932,11 @@ def test_a_sticker_cut_across_its_long_axis_is_reported_lost_but_a_slanted_one_i
     slanted = measured(_ellipse_image(7.0, 2.5))  # turned further: 60 % of the area
     assert slanted[1] < 0.7 and np.linalg.norm(slanted[0] - 20) < 0.1
     assert not cut_short(slanted)
+    # on a curved lip in perspective a whole sticker shows both axes ~13 % short (session
+    # 18's independent generator): not cut
+    curved = measured(_ellipse_image(6.1, 3.65))
+    assert curved[1] < 0.8 and np.linalg.norm(curved[0] - 20) < 0.1
+    assert not cut_short(curved)
     cut = measured(_ellipse_image(7.0, 4.2, cut_right=2.5))  # its right 30 % behind skin
     assert cut[0][0] < 19.0  # what shows is centred 1+ px off
     assert cut_short(cut)
