@@ -1800,6 +1800,14 @@ def _without_slivers(blobs: Blobs) -> Blobs:
     return Blobs(centres=blobs.centres[keep], areas=blobs.areas[keep])
 
 
+def _slivers_at_corners(blobs: Blobs) -> bool:
+    """Whether the 16 ``blobs``' slivers (under 15 % of their median area), if any, are all
+    labelled mouth corners (:func:`label_markers`): stickers there turn edge-on."""
+    small = np.flatnonzero(blobs.areas < 0.15 * _median(blobs.areas))
+    at = np.argsort(label_markers(blobs.centres))  # each blob's marker index
+    return bool(np.isin(at[small], (0, 4, 8, 12)).all())
+
+
 def clean_blobs(blobs: Blobs, count: int = N_MARKERS) -> Blobs | None:
     """``blobs`` without slivers (:func:`_without_slivers`) if exactly ``count`` remain, none is
     2.3 times their median (two stickers touching) and none under 0.15 of it (a fragment of
@@ -1924,7 +1932,13 @@ def _first_good(frames, cfg: TrackConfig, fewest: int = N_MARKERS):
     150, the lower lip moving 64 px a frame, labelled there 6.7 px off and 7 identity swaps;
     labelled at a still frame with a pair split, 0.5 px off and 2 swaps). Failing that, the
     first frame with 16 apart, moving or not; with none, the first whose missing blobs are
-    pairs merged, split (stickers that touch in every frame: close at a corner, lips shut).
+    pairs merged, split (stickers that touch in every frame: close at a corner, lips shut);
+    failing that, the first still frame of exactly 16 blobs whose slivers all label as mouth
+    corners (:func:`_slivers_at_corners`: a head turned from the camera shows the far
+    corner's stickers edge-on, 11-12 px² against ~100; session 18's yawed session was
+    labelled at frame 198 of 240, now at frame 1: 0.62 → 0.78 of its visible markers
+    found). A sliver elsewhere is taken for a fragment: outer_0 painted over on clean
+    labelled so had 4 swaps.
 
     None of those in the first ``cfg.start_frames``: the search goes on through the video
     for a still frame with 16 apart (the markers out of view while the helmet is put on, a
@@ -1974,6 +1988,11 @@ def _first_good(frames, cfg: TrackConfig, fewest: int = N_MARKERS):
         split = _split_merged_pairs(frame, blobs, cfg)  # two touch in every frame
         if split is not None and _labels_plausibly(split):
             return buffered, index, split, 0
+    for index in range(1, len(scanned) if whole else 0):  # slivers too: corners edge-on
+        blobs = scanned[index]
+        if (len(blobs.areas) == N_MARKERS and _labels_plausibly(blobs)
+                and _still(blobs, scanned[index - 1]) and _slivers_at_corners(blobs)):
+            return buffered, index, blobs, 0
     counts = [len(_without_slivers(blobs).areas) for blobs in scanned]
     window = deque(zip(buffered, scanned, strict=True), maxlen=cfg.start_frames + 1)
     skipped = 0

@@ -4,6 +4,7 @@ Frames are synthetic (tests/trackframes.py): 16 anti-aliased green discs at know
 positions on textured skin, moving, some hidden for a few frames.
 """
 
+import itertools
 import json
 
 import numpy as np
@@ -1188,3 +1189,33 @@ def test_the_small_solver_solves_as_lapack_does():
             expected = np.linalg.solve(system, b)
             np.testing.assert_allclose(tr._solve_small(system, b), expected,
                                        rtol=1e-6, atol=1e-9 * np.abs(expected).max())
+
+
+def test_a_mouth_corner_turned_edge_on_is_labelled_from_its_slivers():
+    """A head turned from the camera shows the far corner's two stickers edge-on, as
+    slivers under 15 % of the others' size (session 18's generator: 11-12 px² against
+    ~100): where no frame shows 16 otherwise, a still frame with exactly 16 blobs whose
+    slivers label as mouth corners starts the tracking. A sliver elsewhere (a fragment of
+    a sticker) does not."""
+    points = mouth_motion(12, seed=3, speed=0.05)
+    cfg = TrackConfig()
+
+    def frames_with_slivers(markers):
+        whole, bare = render(points, radius=6.0), render(points, np.zeros((12, 16), bool))
+        small = render(points, radius=1.6)
+        for i, m in itertools.product(range(len(points)), markers):
+            x, y = np.rint(points[i, m]).astype(int)  # painted over, a sliver of it left
+            whole[i, y - 8:y + 9, x - 8:x + 9] = bare[i, y - 8:y + 9, x - 8:x + 9]
+            whole[i, y - 4:y + 5, x - 4:x + 5] = small[i, y - 4:y + 5, x - 4:x + 5]
+        return list(whole)
+
+    edge_on = frames_with_slivers([0, 8])
+    blobs = st.detect_blobs(edge_on[0], cfg)
+    assert len(blobs.areas) == 16 and blobs.areas.min() < 0.15 * np.median(blobs.areas)
+    assert tr.clean_blobs(blobs) is None  # no frame shows 16 the usual way
+    _, index, labelled, _ = tr._first_good(edge_on, cfg)
+    assert index <= 2
+    order = tr.label_markers(labelled.centres)
+    assert np.abs(labelled.centres[order] - points[index]).max() < 1.0
+    with pytest.raises(tr.TrackingError):
+        tr._first_good(frames_with_slivers([2, 10]), cfg)  # not corners: fragments
