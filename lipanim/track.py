@@ -110,6 +110,7 @@ _FAR = 1e12
 OVERLAP_FRACTION = 0.8  # found and lost stickers nearer than this × their semi-axes: unsure
 STILL_RADII = 2.0  # the labelled frame's stickers moved under this × their radius a frame
 MERGED_AREA = 1.5  # a blob of this times a sticker's usual area is two stickers merged
+SLIVER = 0.15  # a blob under this × the median area is a sliver (a sticker's edge, a fragment)
 BIG_BLOB = 2.0  # a found marker whose partner is lost, on a blob of this × its area: unsure
 CUT_MAJOR = 0.85  # a sticker whose image's long axis is shorter than this × its own: cut off
 CUT_AREA = 0.9  # ... and that shows under this × its usual area (with CUT_MAJOR: partly hidden)
@@ -936,7 +937,7 @@ class _Tracker:
         touching); if that fails, the partner is lost too (its centre would be pulled towards
         the other)."""
         radius = self.radius
-        sized = blobs.areas >= 0.15 * _median(self.ref_area)
+        sized = blobs.areas >= SLIVER * _median(self.ref_area)
         centres, areas = blobs.centres[sized], blobs.areas[sized]
         free = centres[_holders(centres, est, ok, 1.5 * radius) < 0]
         est, area, peak, ok = est.copy(), area.copy(), peak.copy(), ok.copy()
@@ -1791,19 +1792,24 @@ def _moves_with_its_lip(motion: np.ndarray, ok: np.ndarray, apart: float = 3.0):
     return keep
 
 
+def _slivers(areas: np.ndarray) -> np.ndarray:
+    """(N,) bool: the blobs of ``areas`` (N,) px² under :data:`SLIVER` of their median."""
+    return areas < SLIVER * _median(areas)
+
+
 def _without_slivers(blobs: Blobs) -> Blobs:
-    """``blobs`` without those under 15 % of their median area (a sticker's edge showing past
-    a lip)."""
+    """``blobs`` without their slivers (:func:`_slivers`: a sticker's edge showing past a
+    lip)."""
     if len(blobs.areas) == 0:
         return blobs
-    keep = blobs.areas >= 0.15 * _median(blobs.areas)
+    keep = ~_slivers(blobs.areas)
     return Blobs(centres=blobs.centres[keep], areas=blobs.areas[keep])
 
 
 def _slivers_at_corners(blobs: Blobs) -> bool:
-    """Whether the 16 ``blobs``' slivers (under 15 % of their median area), if any, are all
-    labelled mouth corners (:func:`label_markers`): stickers there turn edge-on."""
-    small = np.flatnonzero(blobs.areas < 0.15 * _median(blobs.areas))
+    """Whether the 16 ``blobs``' slivers (:func:`_slivers`), if any, are all labelled mouth
+    corners (:func:`label_markers`): stickers there turn edge-on."""
+    small = np.flatnonzero(_slivers(blobs.areas))
     at = np.argsort(label_markers(blobs.centres))  # each blob's marker index
     return bool(np.isin(at[small], (0, 4, 8, 12)).all())
 
@@ -1821,7 +1827,7 @@ def clean_blobs(blobs: Blobs, count: int = N_MARKERS) -> Blobs | None:
     if len(sized.areas) != count:
         return None
     typical = _median(sized.areas)
-    if sized.areas.max() > 2.3 * typical or sized.areas.min() < 0.15 * typical:
+    if sized.areas.max() > 2.3 * typical or sized.areas.min() < SLIVER * typical:
         return None
     return sized
 
