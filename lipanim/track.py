@@ -841,7 +841,14 @@ class _Tracker:
         that of every other column's marker of its row that shows (rows move together: an
         occluder over the rest, the lower lip snapping up a lip's thickness, one inner marker
         on its outer sticker while its neighbour followed the lip; on 12 held-out sessions
-        swaps 7 → 5, the 56 sessions and `make perturb` the same swaps)."""
+        swaps 7 → 5, the 56 sessions and `make perturb` the same swaps). Where instead it
+        moved as those others did, none shows the two rows in place and the step is to its
+        own lip's other layer, they went with it and all are reported lost (a microphone
+        over the lower lip reversing in fast speech at 25 fps: outer_5 and outer_6 on the
+        inner stickers, only outer_5's own sticker showing; the third generator's 9
+        realistic sessions 1 swap → 0; the 56 sessions' swaps and `make perturb` the same;
+        not for the two lips' inner rows, which part and press together: `make perturb`
+        hard panned 300 px lost the upper inner row and 6 swaps followed)."""
         drop = np.zeros(N_MARKERS, dtype=bool)
         c, areas = blobs.centres, blobs.areas
         if len(c) == 0 or ok[_ROWS].all() or not ok[_ROWS].any():
@@ -865,7 +872,7 @@ class _Tracker:
                     if np.isnan(thickness):
                         continue
                     asked += 1  # a column that can tell
-                    if j < 0:
+                    if j < 0:  # in place, or its own sticker hidden
                         clear.append(mine)
                         continue
                     if owner[j] == -1 or (owner[j] == beyond and beyond >= 0 and areas[j]
@@ -879,10 +886,15 @@ class _Tracker:
                     mine, thickness = suspects[0]
                     motion = est[mine] - self.pos[mine]
                     others = est[clear] - self.pos[clear]
-                    if (np.isfinite(motion).all() and np.isfinite(others).all()
-                            and (np.linalg.norm(others - motion, axis=1)
-                                 > 0.5 * thickness).all()):
+                    if not (np.isfinite(motion).all() and np.isfinite(others).all()):
+                        continue
+                    along = np.linalg.norm(others - motion, axis=1) <= 0.5 * thickness
+                    if not along.any():
                         drop[mine] = True
+                    elif not against and (row, step) in _WITHIN_A_LIP:
+                        # it moved as the others, none in place: they went too
+                        drop[mine] = True
+                        drop[np.array(clear)[along]] = True
         return drop
 
     def _corner_on_its_partners(self, est: np.ndarray, ok: np.ndarray,
@@ -1316,6 +1328,7 @@ for _a, _b in _ACROSS_PAIRS:
     _MAY_PRESS[_a, _b] = _MAY_PRESS[_b, _a] = True
 _COLUMNS = [(1, 9, 15, 7), (2, 10, 14, 6), (3, 11, 13, 5)]  # top to bottom
 _ROWS = np.array(_COLUMNS).T.ravel()  # the 12 markers in them
+_WITHIN_A_LIP = ((0, 1), (1, -1), (2, 1), (3, -1))  # (row, step) to its lip's other layer
 _UPPER_LAYERS = [(1, 9), (2, 10), (3, 11)]  # each column's outer and inner upper-lip marker
 _LOWER_LAYERS = [(7, 15), (6, 14), (5, 13)]
 _UPPER = np.array([1, 2, 3, 9, 10, 11])

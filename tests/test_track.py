@@ -471,6 +471,40 @@ def test_a_row_on_the_next_rows_stickers_is_not_trusted():
     assert list(np.flatnonzero(tr._Tracker._shifted_a_row(tracker, est, left, two))) == [15]
 
 
+def test_a_lips_row_shifted_together_under_an_occluder_is_not_trusted():
+    """A microphone over the lower lip as it reverses in fast speech: outer_5 and outer_6
+    land on inner_5's and inner_6's stickers, the inner row is lost. Only outer_5's own
+    sticker shows one layer down (outer_6's is under the microphone); outer_6 moved as
+    outer_5 did and no column shows the two rows in place, so both are reported lost. The
+    two lips' inner rows are not one lip (they part and press together): there the suspect
+    is judged alone, and one that moved with its row stays."""
+    from types import SimpleNamespace
+
+    truth = mouth_motion(1, seed=3)[0]
+    tracker = SimpleNamespace(radius=6.0, ref_area=np.full(16, np.pi * 36.0),
+                              anchor=np.broadcast_to(truth, (16, 16, 2)).copy(),
+                              pos=truth.copy())
+    est = truth.copy()
+    est[[5, 6]] = truth[[13, 14]]
+    tracker.pos[[5, 6]] = est[[5, 6]] + [0.0, 22.0]  # both found 22 px up since the last frame
+    ok = np.ones(16, dtype=bool)
+    ok[[7, 13, 14, 15]] = False
+    shown = [m for m in range(16) if m not in (6, 7, 15)]  # outer_6, outer_7, inner_7 hidden
+    blobs = st.Blobs(centres=truth[shown], areas=np.full(len(shown), np.pi * 36.0))
+    shifted = tr._Tracker._shifted_a_row(tracker, est, ok, blobs)
+    assert list(np.flatnonzero(shifted)) == [5, 6]
+    # the upper lip's inner row on the lower lip's inner stickers, the lower inner row lost
+    est = truth.copy()
+    est[[10, 11]] = truth[[14, 13]]
+    tracker.pos = truth.copy()
+    tracker.pos[[10, 11]] = est[[10, 11]] - [0.0, 22.0]
+    ok = np.ones(16, dtype=bool)
+    ok[[9, 13, 14, 15]] = False
+    shown = [m for m in range(16) if m not in (9, 10, 15)]
+    blobs = st.Blobs(centres=truth[shown], areas=np.full(len(shown), np.pi * 36.0))
+    assert not tr._Tracker._shifted_a_row(tracker, est, ok, blobs).any()
+
+
 def test_the_alignments_affine_fit_and_gated_matching():
     """The weighted affine fit about the centroids equals numpy's least squares on the
     weighted rows and recovers an exact map; points on one line leave it undetermined. The
