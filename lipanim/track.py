@@ -941,7 +941,11 @@ class _Tracker:
     def _complete_pairs(self, frame, blobs: Blobs, pred, est, area, peak, ok):
         """Give a lost marker the unclaimed sticker beside its found partner (the outer and
         inner marker of a corner or a column, the two inner markers of a column: pairs
-        that touch when the mouth closes), the two ordered as the contour orders them.
+        that touch when the mouth closes), the two ordered as the contour orders them; for
+        the two lips' inner markers only where the lost one is predicted within 2.5 radii and
+        its gate of that sticker (a laugh with heavy blur on the fourth independent
+        generator: inner_1 found on a smear above its own sticker, and inner_7, predicted
+        across the open mouth, given that sticker 113 px off, for two frames).
         Where there is none but the partner's blob is a double (one colour: the two
         stickers merged), both are fitted to its outline (:func:`fit_overlapping_pair`),
         from where the lost one was relative to the partner when last seen (not for the two
@@ -960,6 +964,9 @@ class _Tracker:
             have, lost = (first, second) if ok[first] else (second, first)
             pair = [first, second]
             count, nearest = _within(free, est[have], 2.5 * radius)
+            if count == 1 and (first, second) in _ACROSS_PAIRS and np.linalg.norm(
+                    pred[lost] - free[nearest]) > 2.5 * radius + self.gate:
+                continue  # the lips predicted apart: not the lost one's sticker
             if count == 1:
                 two = np.stack([est[have], free[nearest]])
                 two = two[np.argsort((two @ self.level)[:, axis])]

@@ -247,6 +247,31 @@ def test_a_blurred_sticker_is_not_split_for_a_partner_predicted_across_the_open_
     assert not found[9] and found[15]
 
 
+def test_a_lost_inner_marker_does_not_take_the_free_sticker_beside_its_partner_across_the_mouth():
+    """A laugh with heavy blur: inner_1 is found 14 px above its own sticker (on a smear), so
+    that sticker shows free beside it; inner_7, lost, is predicted at its own sticker across
+    the open mouth. inner_7 is not given inner_1's sticker (113 px off on the fourth
+    independent generator)."""
+    truth = mouth_motion(1, seed=3)[0]
+    frame = render(truth[None], radius=6.0)[0]
+    cfg = TrackConfig()
+    tracker = tr._Tracker(frame.shape, tr._labelled(frame, st.detect_blobs(frame, cfg), cfg),
+                          cfg)
+    assert np.linalg.norm(truth[9] - truth[15]) > 5 * tracker.radius  # the mouth open
+    smeared = truth.copy()
+    smeared[9, 1] -= 14.0  # a smear of inner_1's sticker 14 px above it
+    a, b = render(np.stack([truth, smeared]), radius=6.0).astype(int)
+    both = np.where((b[..., 1] - b[..., 0] > a[..., 1] - a[..., 0])[..., None], b, a)
+    frame = both.astype(np.uint8)
+    blobs = st.detect_blobs(frame, cfg)
+    est, area, peak, _, _ = st.refine_centres(frame, smeared, tracker.shapes,
+                                              weights=tracker.weights)
+    ok = np.ones(16, dtype=bool)
+    ok[15] = False
+    est2, _, _, found = tracker._complete_pairs(frame, blobs, truth.copy(), est, area, peak, ok)
+    assert not found[15] or np.linalg.norm(est2[15] - truth[15]) < 0.5
+
+
 def test_a_lost_corner_pair_merged_into_one_blob_is_fitted_out_of_it(monkeypatch):
     """Both stickers of a corner lost, overlapping into one blob no found marker holds: both
     are fitted to its outline, each to a tenth of a pixel, outer left of inner. Another free
