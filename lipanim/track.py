@@ -891,7 +891,7 @@ class _Tracker:
                     along = np.linalg.norm(others - motion, axis=1) <= 0.5 * thickness
                     if not along.any():
                         drop[mine] = True
-                    elif not against and (row, step) in _WITHIN_A_LIP:
+                    elif not against and {row, row + step} != {1, 2}:  # within a lip
                         # it moved as the others, none in place: they went too
                         drop[mine] = True
                         drop[np.array(clear)[along]] = True
@@ -964,9 +964,8 @@ class _Tracker:
             have, lost = (first, second) if ok[first] else (second, first)
             pair = [first, second]
             count, nearest = _within(free, est[have], 2.5 * radius)
-            if count == 1 and (first, second) in _ACROSS_PAIRS and np.linalg.norm(
-                    pred[lost] - free[nearest]) > 2.5 * radius + self.gate:
-                continue  # the lips predicted apart: not the lost one's sticker
+            if count == 1 and self._lips_apart_at(first, second, pred[lost], free[nearest]):
+                continue  # not the lost one's sticker
             if count == 1:
                 two = np.stack([est[have], free[nearest]])
                 two = two[np.argsort((two @ self.level)[:, axis])]
@@ -985,9 +984,8 @@ class _Tracker:
                 offset = pred[lost] - pred[have]
             if np.linalg.norm(offset) > 2.5 * radius:
                 continue  # they were apart when last seen: the blob may be another's
-            if ((first, second) in _ACROSS_PAIRS
-                    and np.linalg.norm(pred[lost] - centres[mine]) > 2.5 * radius + self.gate):
-                continue  # the lips predicted apart: a blurred sticker, not two touching
+            if self._lips_apart_at(first, second, pred[lost], centres[mine]):
+                continue  # a blurred sticker, not two touching
             middle = centres[mine]
             two = np.stack([middle - 0.5 * offset, middle + 0.5 * offset])
             if lost == first:
@@ -1001,6 +999,14 @@ class _Tracker:
                 fitted.append((first, second))
         ok = self._plausible(est, ok, pred, area, fitted)
         return est, area, peak, ok
+
+    def _lips_apart_at(self, first: int, second: int, lost: np.ndarray,
+                       sticker: np.ndarray) -> bool:
+        """Whether the pair ``(first, second)`` are the two lips' inner markers of a column
+        (:data:`_ACROSS_PAIRS`) with the lost one predicted at ``lost`` (2,) px more than 2.5
+        radii and its gate from ``sticker`` (2,) px: the lips apart."""
+        return ((first, second) in _ACROSS_PAIRS
+                and np.linalg.norm(lost - sticker) > 2.5 * self.radius + self.gate)
 
     def _fitted_pair(self, frame, two: np.ndarray, pair: list, axis: int, offset: np.ndarray):
         """Centres (2, 2) px, areas and peaks (2,) of the touching ``pair`` fitted to the
@@ -1335,7 +1341,6 @@ for _a, _b in _ACROSS_PAIRS:
     _MAY_PRESS[_a, _b] = _MAY_PRESS[_b, _a] = True
 _COLUMNS = [(1, 9, 15, 7), (2, 10, 14, 6), (3, 11, 13, 5)]  # top to bottom
 _ROWS = np.array(_COLUMNS).T.ravel()  # the 12 markers in them
-_WITHIN_A_LIP = ((0, 1), (1, -1), (2, 1), (3, -1))  # (row, step) to its lip's other layer
 _UPPER_LAYERS = [(1, 9), (2, 10), (3, 11)]  # each column's outer and inner upper-lip marker
 _LOWER_LAYERS = [(7, 15), (6, 14), (5, 13)]
 _UPPER = np.array([1, 2, 3, 9, 10, 11])
