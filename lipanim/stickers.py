@@ -48,7 +48,10 @@ def warm_up() -> None:
     detect_blobs(frame, cfg, roi=(0, 0, 48, 32), stride=2)
     detect_blobs_whole(frame, cfg)
     refine_centres(frame, centres, shapes, weights=weights)
+    refine_centres(frame, centres, shapes, weights=weights, lopsided=np.zeros(2))
     fit_overlapping_pair(frame, centres, shapes, weights=weights, iterations=2)
+    fit_outlines(frame, centres, shapes, weights=weights, which=np.ones(2, dtype=bool),
+                 present=np.ones(2, dtype=bool))
 
 
 def colour_weights(colour: str) -> np.ndarray:
@@ -261,7 +264,7 @@ def ellipse_frames(shapes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def refine_centres(
     frame: np.ndarray, centres: np.ndarray, shapes: np.ndarray, *, weights: np.ndarray,
     active: np.ndarray | None = None, iterations: int = 4, reach: float = 3.0,
-    caps: np.ndarray | None = None,
+    caps: np.ndarray | None = None, lopsided: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Sub-pixel centres (M, 2) px of stickers near ``centres`` whose images are ellipses of
     second moments ``shapes`` (M, 2, 2) px² (:func:`circle_shapes` for discs).
@@ -283,7 +286,10 @@ def refine_centres(
     Returns centres (M, 2) px, visible areas (M,) px² (weight sum over its peak), peaks (M,)
     (the weight's top values: the sticker's contrast), the measured second moments
     (M, 2, 2) px² of what was counted, and the area (M,) px² it shares with its neighbours'
-    ellipses (0: apart, the moments are its own).
+    ellipses (0: apart, the moments are its own). Where ``lopsided`` (M,) is given it is
+    filled with |E[|e|² e]| / E[|e|²] px, e a counted pixel's offset from the centroid: 0
+    for any shape symmetric about its centre, which the centroid is; a sticker partly
+    hidden or with a highlight off its middle is lopsided (:func:`fit_outlines`).
     """
     c = np.ascontiguousarray(centres, dtype=np.float64)  # the kernel copies it
     shapes = np.asarray(shapes, dtype=np.float64)
@@ -293,7 +299,8 @@ def refine_centres(
     active = np.ones(m, dtype=bool) if active is None else np.asarray(active, dtype=bool)
     return _refine(np.ascontiguousarray(frame), np.asarray(weights, dtype=np.float64), c,
                    shapes, active, iterations, float(reach), OVERLAP_STEP,
-                   np.full(m, np.inf) if caps is None else np.asarray(caps, dtype=np.float64))
+                   np.full(m, np.inf) if caps is None else np.asarray(caps, dtype=np.float64),
+                   lopsided)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -380,9 +387,11 @@ def _thresholds(frame, starts, half, weights):
 
 
 @numba.njit(cache=True, nogil=True)
-def _refine(frame, weights, centres, shapes, active, iterations, reach, overlap_step, caps):
+def _refine(frame, weights, centres, shapes, active, iterations, reach, overlap_step, caps,
+            lopsided):
     """:func:`refine_centres` (see there), compiled: the centres, visible areas, peaks,
-    second moments and shared areas."""
+    second moments and shared areas; ``lopsided`` (M,) is filled unless None (a type of
+    its own: numba compiles that version without the third moments)."""
     h, w = frame.shape[0], frame.shape[1]
     m = centres.shape[0]
     c = centres.copy()
@@ -418,7 +427,7 @@ def _refine(frame, weights, centres, shapes, active, iterations, reach, overlap_
                         < semi[i] + semi[j] + grow + 1.0:
                     near[k] = j
                     k += 1
-            s0 = sx = sy = sxx = syy = sxy = cut = 0.0
+            s0 = sx = sy = sxx = syy = sxy = tx = ty = cut = 0.0
             top[:] = 0.0
             r = semi[i] + grow + 2.0
             x0 = max(int(math.floor(c[i, 0] - r)), start[i, 0] - half, 0)
@@ -481,6 +490,10 @@ def _refine(frame, weights, centres, shapes, active, iterations, reach, overlap_
                     sxx += v * dx * dx
                     syy += v * dy * dy
                     sxy += v * dx * dy
+                    if lopsided is not None:  # Σ v |d|² d: the third moments' first harmonic
+                        spread = v * (dx * dx + dy * dy)
+                        tx += spread * dx
+                        ty += spread * dy
                     if v > top[0]:
                         top[0] = v
                         if top[0] > top[1]:
@@ -493,6 +506,15 @@ def _refine(frame, weights, centres, shapes, active, iterations, reach, overlap_
                 new[i, 0], new[i, 1] = c[i, 0] + step * mx, c[i, 1] + step * my
             if last:
                 total[i], peak[i], shared[i] = s0, (top[0] + top[1] + top[2]) / 3.0, cut
+                if lopsided is not None and s0 > 0.0:
+                    # E[|e|² e], e = d − m, from the moments of d about the current centre:
+                    # E[|d|² d] − E[|d|²] m − 2 E[d dᵀ] m + 2 |m|² m
+                    xx, yy, xy, mm = sxx / s0, syy / s0, sxy / s0, mx * mx + my * my
+                    ex = tx / s0 - (xx + yy - 2.0 * mm) * mx - 2.0 * (xx * mx + xy * my)
+                    ey = ty / s0 - (xx + yy - 2.0 * mm) * my - 2.0 * (xy * mx + yy * my)
+                    lopsided[i] = math.hypot(ex, ey) / max(xx + yy - mm, 1e-6)
+                elif lopsided is not None:
+                    lopsided[i] = 0.0
                 if s0 > 0.0:  # about the centroid, less a pixel's own spread
                     moments[i, 0, 0] = sxx / s0 - mx * mx - 1.0 / 12.0
                     moments[i, 1, 1] = syy / s0 - my * my - 1.0 / 12.0
@@ -720,3 +742,356 @@ def _ellipse_shape(parameters: np.ndarray) -> np.ndarray:
     p00, p10, p11 = l11 * l11, l11 * l21, l21 * l21 + l22 * l22  # L Lᵀ = Q
     det = 4.0 * (p00 * p11 - p10 * p10)
     return np.array([[p11 / det, -p10 / det], [-p10 / det, p00 / det]])
+
+
+# --------------------------------------------------------------------------------------------
+# Outlines: the centre of a sticker that does not show whole
+
+OUTLINE_RAYS = 24  # rays cast onto each sticker's edge
+OUTLINE_TRIM = (-0.75, 1.0)  # px: edge points this far inside / outside the fit are left out
+
+
+def fit_outlines(frame: np.ndarray, centres: np.ndarray, shapes: np.ndarray, *,
+                 weights: np.ndarray, which: np.ndarray, present: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Centres (M, 2) px of the ellipses fitted to the outer edges of the stickers ``which``
+    (M,) near ``centres`` (M, 2) px whose images are about ``shapes`` (M, 2, 2) px².
+
+    A sticker that does not show whole — part of it behind the other lip, a finger or the
+    mouth's dark opening, a gloss highlight on it — has the centroid of what shows off its
+    centre, but the rest of its edge still shows the whole ellipse. :data:`OUTLINE_RAYS`
+    rays from the centre come in from outside its ellipse and stop where the colour first
+    crosses halfway between the window border's median (skin) and the upper quartile of the
+    ellipse's middle (sticker): edge points, past any hole or band inside. An ellipse is
+    fitted to them by least squares (:func:`_robust_conic`: a cut edge is left out), and
+    where its centre lies over ⅓ px away the rays are cast again from there.
+
+    Returns centres (M, 2) px, semi-axes (M, 2) px (major, minor), the kept edge points'
+    RMS distance (M,) px from the ellipse and their number (M,); NaN (and 0) for those not
+    ``which``, those at the image's edge, those that no plausible ellipse fits, those a
+    ``present`` (M,) neighbour's sticker (its ellipse grown 1.5 px) touches (a ray that
+    starts on green is left out).
+    """
+    c = np.ascontiguousarray(centres, dtype=np.float64)
+    return _outlines(np.ascontiguousarray(frame), np.asarray(weights, dtype=np.float64), c,
+                     np.asarray(shapes, dtype=np.float64), np.asarray(which, dtype=bool),
+                     np.asarray(present, dtype=bool), OUTLINE_RAYS, OUTLINE_TRIM[0],
+                     OUTLINE_TRIM[1])
+
+
+@numba.njit(cache=True, nogil=True)
+def _bilinear(frame, x, y, weights):
+    """The colour projection at the sub-pixel point (x, y), inside the image."""
+    i, j = int(math.floor(y)), int(math.floor(x))
+    fy, fx = y - i, x - j
+    top = (1.0 - fx) * _colour(frame, i, j, weights) + fx * _colour(frame, i, j + 1, weights)
+    bottom = (1.0 - fx) * _colour(frame, i + 1, j, weights) \
+        + fx * _colour(frame, i + 1, j + 1, weights)
+    return (1.0 - fy) * top + fy * bottom
+
+
+@numba.njit(cache=True, nogil=True)
+def _solved5(a, b, x):
+    """x (5,) with a x = b, a (5, 5) (a and b are overwritten): Gaussian elimination with
+    partial pivoting; NaN where a is singular."""
+    n = 5
+    for k in range(n):
+        p = k
+        for r in range(k + 1, n):
+            if abs(a[r, k]) > abs(a[p, k]):
+                p = r
+        if abs(a[p, k]) < 1e-12:
+            x[:] = np.nan
+            return
+        if p != k:
+            for q in range(n):
+                a[k, q], a[p, q] = a[p, q], a[k, q]
+            b[k], b[p] = b[p], b[k]
+        for r in range(k + 1, n):
+            f = a[r, k] / a[k, k]
+            for q in range(k, n):
+                a[r, q] -= f * a[k, q]
+            b[r] -= f * b[k]
+    for k in range(n - 1, -1, -1):
+        s = b[k]
+        for q in range(k + 1, n):
+            s -= a[k, q] * x[q]
+        x[k] = s / a[k, k]
+
+
+@numba.njit(cache=True, nogil=True)
+def _add_point(sums, x, y):
+    """Add the point (x, y)'s terms of the normal equations of the conic
+    a x² + b xy + (1 − a) y² + d x + e y + f = 0 to ``sums`` (31,): the 5 × 5 matrix, the
+    right-hand side, the count."""
+    r0, r1, yy = x * x - y * y, x * y, y * y
+    # the rows' terms, in the order (x² − y², xy, x, y, 1)
+    t00, t01, t02, t03 = r0 * r0, r0 * r1, r0 * x, r0 * y
+    t11, t12, t13 = r1 * r1, r1 * x, r1 * y
+    t22, t23, t33 = x * x, x * y, yy
+    sums[0] += t00
+    sums[1] += t01
+    sums[2] += t02
+    sums[3] += t03
+    sums[4] += r0
+    sums[6] += t11
+    sums[7] += t12
+    sums[8] += t13
+    sums[9] += r1
+    sums[12] += t22
+    sums[13] += t23
+    sums[14] += x
+    sums[18] += t33
+    sums[19] += y
+    sums[24] += 1.0
+    sums[25] -= r0 * yy
+    sums[26] -= r1 * yy
+    sums[27] -= x * yy
+    sums[28] -= y * yy
+    sums[29] -= yy
+    sums[30] += 1.0
+
+
+@numba.njit(cache=True, nogil=True)
+def _solved_sums(sums, a, b, x):
+    """The conic x (5,) of the normal equations in ``sums`` (31,: their upper triangle)
+    (``a``, ``b``: work)."""
+    for r in range(5):
+        for q in range(r, 5):
+            a[r, q] = a[q, r] = sums[5 * r + q]
+        b[r] = sums[25 + r]
+    _solved5(a, b, x)
+
+
+@numba.njit(cache=True, nogil=True)
+def _conic_distance(k, x, y):
+    """Signed first-order distance of (x, y) from the conic k (negative inside)."""
+    a, b, c, d, e, f = k[0], k[1], 1.0 - k[0], k[2], k[3], k[4]
+    value = a * x * x + b * x * y + c * y * y + d * x + e * y + f
+    gx, gy = 2.0 * a * x + b * y + d, b * x + 2.0 * c * y + e
+    return value / max(math.sqrt(gx * gx + gy * gy), 1e-12)
+
+
+@numba.njit(cache=True, nogil=True)
+def _explained(conic, qx, qy, valid, scale, within):
+    """How many ``valid`` points the conic explains — those ``within`` px of it (its edge)
+    and those further inside (where something hides the sticker's edge) — and the squared
+    gaps of the first."""
+    count, total = 0, 0.0
+    for r in range(len(qx)):
+        if valid[r]:
+            gap = scale * _conic_distance(conic, qx[r], qy[r])
+            if gap <= within:
+                count += 1
+            if abs(gap) <= within:
+                total += gap * gap
+    return count, total
+
+
+@numba.njit(cache=True, nogil=True)
+def _ellipse_of(conic):
+    """(centre x, y, semi-major, semi-minor) of the conic (a, b, d, e, f) (a + c = 1) in its
+    own units; NaN where it is not an ellipse."""
+    a, b, c = conic[0], conic[1], 1.0 - conic[0]
+    det = 4.0 * a * c - b * b
+    if not det > 0.0:
+        return np.nan, np.nan, np.nan, np.nan
+    ex = (b * conic[3] - 2.0 * c * conic[2]) / det
+    ey = (b * conic[2] - 2.0 * a * conic[3]) / det
+    value = -(a * ex * ex + b * ex * ey + c * ey * ey + conic[2] * ex + conic[3] * ey
+              + conic[4])  # (q − e)ᵀ M (q − e) = value on the ellipse
+    spread = math.sqrt(0.25 * (a - c) ** 2 + 0.25 * b * b)
+    small, large = 0.5 * (a + c) - spread, 0.5 * (a + c) + spread
+    if value <= 0.0 or small <= 0.0:
+        return np.nan, np.nan, np.nan, np.nan
+    return ex, ey, math.sqrt(value / small), math.sqrt(value / large)
+
+
+@numba.njit(cache=True, nogil=True)
+def _plausible_ellipse(conic):
+    """Whether the conic, in units of the sticker's usual semi-major axis about where the
+    rays start, is an ellipse that sticker could be: centred within 0.6, its semi-axes
+    0.4 to 1.6."""
+    e = _ellipse_of(conic)
+    return e[0] * e[0] + e[1] * e[1] < 0.36 and 0.4 < e[3] and e[2] < 1.6
+
+
+@numba.njit(cache=True, nogil=True)
+def _robust_conic(qx, qy, valid, keep, scale, inside, outside):
+    """The conic fitted to the edge points (qx, qy) (N,) (units of ``scale`` px) that the
+    sticker's own edge gives. Of the fits to all ``valid`` points and to those outside each
+    11/24 of the circle, every 3 rays round (where a cut edge may lie, seen from the
+    centroid of what shows), the plausible one (:func:`_plausible_ellipse`) that
+    explains most points (:func:`_explained`), refitted to those ``inside`` .. ``outside``
+    px of it. Returns the conic (NaN where none fits) and how many points it kept
+    (``keep`` (N,) is overwritten)."""
+    rays = len(qx)
+    a, b, conic, best = np.zeros((5, 5)), np.zeros(5), np.zeros(5), np.full(5, np.nan)
+    prefix = np.zeros((rays + 1, 31))  # the normal equations' sums over the rays before
+    for r in range(rays):
+        for n in range(31):
+            prefix[r + 1, n] = prefix[r, n]
+        if valid[r]:
+            _add_point(prefix[r + 1], qx[r], qy[r])
+    sums = np.zeros(31)
+    most, least = -1, np.inf
+    left = (11 * rays) // 24
+    for skip in range(-3, rays, 3):  # -3: all of them
+        end = skip + left
+        for n in range(31):
+            sums[n] = prefix[rays, n]
+            if skip >= 0:  # less the points of rays skip .. skip + left − 1 (round)
+                sums[n] -= prefix[min(end, rays), n] - prefix[skip, n]
+                if end > rays:
+                    sums[n] -= prefix[end - rays, n]
+        if sums[30] < rays // 2:
+            continue
+        _solved_sums(sums, a, b, conic)
+        if not _plausible_ellipse(conic):
+            continue
+        n, total = _explained(conic, qx, qy, valid, scale, 0.5)
+        if n > most or (n == most and total < least):
+            best[:] = conic
+            most, least = n, total
+    if most < 0:
+        return best, 0
+    conic[:] = best
+    count = 0
+    for _ in range(3):
+        for n in range(31):
+            sums[n] = 0.0
+        for r in range(rays):
+            keep[r] = valid[r] and inside <= scale * _conic_distance(conic, qx[r], qy[r]) \
+                <= outside
+            if keep[r]:
+                _add_point(sums, qx[r], qy[r])
+        count = int(sums[30])
+        if count < rays // 2:
+            return np.full(5, np.nan), count
+        _solved_sums(sums, a, b, conic)
+    return conic, count
+
+
+@numba.njit(cache=True, nogil=True)
+def _outlines(frame, weights, centres, shapes, which, present, rays, inside, outside):
+    h, w = frame.shape[0], frame.shape[1]
+    m = centres.shape[0]
+    unit, semi = ellipse_frames(shapes)
+    found = np.full((m, 2), np.nan)
+    axes = np.full((m, 2), np.nan)
+    rms = np.full(m, np.nan)
+    kept = np.zeros(m, dtype=np.int64)
+    half = int(math.ceil(1.5 * semi.max() + 4.0))
+    border = np.zeros(8 * half)
+    middle = np.zeros((2 * half + 1) ** 2)
+    out = np.zeros(6)
+    for i in range(m):
+        cx, cy = centres[i, 0], centres[i, 1]
+        if not which[i] or not (cx == cx and cy == cy):
+            continue
+        sx, sy = int(round(cx)), int(round(cy))
+        if sx - half < 0 or sy - half < 0 or sx + half > w - 1 or sy + half > h - 1:
+            continue  # at the image's edge: its centroid stands
+        for k in range(2 * half):  # the window's border: skin
+            border[k] = _colour(frame, sy - half, sx - half + k, weights)
+            border[k + 2 * half] = _colour(frame, sy - half + k, sx + half, weights)
+            border[k + 4 * half] = _colour(frame, sy + half, sx + half - k, weights)
+            border[k + 6 * half] = _colour(frame, sy + half - k, sx - half, weights)
+        skin = _select(border, 4 * half)
+        u00, u01, u10, u11 = unit[i, 0, 0], unit[i, 0, 1], unit[i, 1, 0], unit[i, 1, 1]
+        n = 0  # the ellipse's middle (ρ < 0.6): sticker
+        reach = int(math.ceil(0.6 * semi[i]))
+        for y in range(sy - reach, sy + reach + 1):
+            for x in range(sx - reach, sx + reach + 1):
+                dx, dy = x - cx, y - cy
+                z1, z2 = u00 * dx + u01 * dy, u10 * dx + u11 * dy
+                if z1 * z1 + z2 * z2 < 0.36:
+                    middle[n] = _colour(frame, y, x, weights)
+                    n += 1
+        if n < 3:
+            continue
+        level = 0.5 * (skin + _select(middle[:n], (3 * n) // 4))
+        if level <= skin + 1.0:
+            continue
+        if not _outline(frame, weights, cx, cy, i, centres, unit, semi, present, level, skin,
+                        rays, inside, outside, out):
+            continue
+        if math.hypot(out[0] - cx, out[1] - cy) > 1.0 / 3.0:
+            if not _outline(frame, weights, out[0], out[1], i, centres, unit, semi, present,
+                            level, skin, rays, inside, outside, out):
+                continue
+        found[i, 0], found[i, 1] = out[0], out[1]
+        axes[i, 0], axes[i, 1], rms[i], kept[i] = out[2], out[3], out[4], out[5]
+    return found, axes, rms, kept
+
+
+@numba.njit(cache=True, nogil=True)
+def _outline(frame, weights, cx, cy, i, centres, unit, semi, present, level, skin, rays,
+             inside, outside, out):
+    """:func:`fit_outlines` of sticker ``i`` with the rays cast from (cx, cy) px: whether an
+    ellipse fits; its centre (2), semi-axes (2), RMS and points kept in ``out`` (6,)."""
+    h, w = frame.shape[0], frame.shape[1]
+    qx, qy = np.zeros(rays), np.zeros(rays)
+    valid, keep = np.zeros(rays, dtype=np.bool_), np.zeros(rays, dtype=np.bool_)
+    u00, u01, u10, u11 = unit[i, 0, 0], unit[i, 0, 1], unit[i, 1, 0], unit[i, 1, 1]
+    scale = semi[i]
+    near = np.zeros(len(centres), dtype=np.int64)  # the neighbours a ray may reach
+    k = 0
+    for j in range(len(centres)):
+        if j != i and present[j] and math.hypot(centres[j, 0] - cx, centres[j, 1] - cy) \
+                <= 1.5 * scale + semi[j] + 4.0:
+            near[k] = j
+            k += 1
+    for r in range(rays):
+        angle = 2.0 * math.pi * r / rays
+        ux, uy = math.cos(angle), math.sin(angle)
+        z1, z2 = u00 * ux + u01 * uy, u10 * ux + u11 * uy
+        along = 1.0 / max(math.sqrt(z1 * z1 + z2 * z2), 1e-6)  # the ellipse's radius
+        start = 1.5 * along + 2.0
+        valid[r] = False
+        for q in range(k):  # start short of a neighbour's sticker
+            j = near[q]
+            uj = unit[j]
+            ax = uj[0, 0] * (cx - centres[j, 0]) + uj[0, 1] * (cy - centres[j, 1])
+            ay = uj[1, 0] * (cx - centres[j, 0]) + uj[1, 1] * (cy - centres[j, 1])
+            bx, by = uj[0, 0] * ux + uj[0, 1] * uy, uj[1, 0] * ux + uj[1, 1] * uy
+            grown = (1.0 + 1.5 / max(semi[j], 1.0)) ** 2 * 1.0
+            qa, qb, qc = bx * bx + by * by, ax * bx + ay * by, ax * ax + ay * ay - grown
+            disc = qb * qb - qa * qc
+            if disc <= 0.0:
+                continue
+            first = (-qb - math.sqrt(disc)) / qa
+            if first + 2.0 * math.sqrt(disc) / qa > 0.0:  # it meets the ray ahead
+                start = min(start, first - 0.25)
+        if start < 0.75 * along:
+            return False  # a neighbour's sticker touches it: it may hide this one's edge
+        px, py = cx + start * ux, cy + start * uy
+        if px < 0 or py < 0 or px >= w - 1 or py >= h - 1:
+            continue
+        before = _bilinear(frame, px, py, weights)
+        if before >= level:
+            continue  # it starts on green: a smear, or a sticker merged with this one
+        t = start - 0.5
+        while t > 0.25 * along:
+            now = _bilinear(frame, cx + t * ux, cy + t * uy, weights)
+            if now >= level:
+                edge = t + 0.5 * (now - level) / (now - before)
+                qx[r], qy[r] = edge * ux / scale, edge * uy / scale
+                valid[r] = True
+                break
+            before = now
+            t -= 0.5
+    conic, count = _robust_conic(qx, qy, valid, keep, scale, inside, outside)
+    if count < rays // 2 or not conic[0] == conic[0]:
+        return False
+    e = _ellipse_of(conic)
+    if not e[0] == e[0]:
+        return False
+    total = 0.0
+    for r in range(rays):
+        if keep[r]:
+            total += (scale * _conic_distance(conic, qx[r], qy[r])) ** 2
+    out[0], out[1] = cx + scale * e[0], cy + scale * e[1]
+    out[2], out[3] = scale * e[2], scale * e[3]
+    out[4], out[5] = math.sqrt(total / count), count
+    return True

@@ -101,12 +101,17 @@ from lipanim.stickers import (
     detect_blobs,
     detect_blobs_whole,
     ellipse_frames,
+    fit_outlines,
     fit_overlapping_pair,
     refine_centres,
     warm_up,
 )
 
 _FAR = 1e12
+LOPSIDED = 0.25  # px: a sticker's lopsidedness (refine_centres) beyond which its edge is fitted
+OUTLINE_KEPT = 14  # an outline is trusted on this many of its 24 edge points, at least,
+OUTLINE_RMS = 0.35  # px: lying this close to its ellipse (RMS), at most,
+OUTLINE_MINOR = 4.0  # px: on a sticker with a semi-minor axis this long, at least
 OVERLAP_FRACTION = 0.8  # found and lost stickers nearer than this × their semi-axes: unsure
 STILL_RADII = 2.0  # the labelled frame's stickers moved under this × their radius a frame
 MERGED_AREA = 1.5  # a blob of this times a sticker's usual area is two stickers merged
@@ -585,6 +590,7 @@ class _Tracker:
         gates = np.where(seen, self.gate, self.reacquire)
         clean = clean_blobs(blobs)
         few = np.count_nonzero(seen) < RELABEL_BELOW  # tracked: labelled afresh where it can
+        lopsidedness = np.zeros(N_MARKERS)  # px: how far each sticker's image is from symmetric
         if clean is None and few:  # every other frame while it fails
             if self._split_skip:  # (its fits take a millisecond)
                 self._split_skip = False
@@ -595,7 +601,7 @@ class _Tracker:
             order = label_markers(clean.centres)
             est, area, peak, shape, shared = refine_centres(
                 frame, clean.centres[order], self.shapes, weights=self.weights, reach=1.5,
-                iterations=3, caps=self.ref_peak)
+                iterations=3, caps=self.ref_peak, lopsided=lopsidedness)
             moved = np.linalg.norm(est - pred, axis=1)
             ok = area >= cfg.min_area_ratio * self.ref_area
             everyone = np.ones(N_MARKERS, dtype=bool)
@@ -620,7 +626,7 @@ class _Tracker:
             there = ok | ((peak >= 0.5 * self.ref_peak) & (area >= 0.25 * self.ref_area))
             est, area, peak, shape, shared = refine_centres(
                 frame, est, self.shapes, weights=self.weights, active=there & ~self.absent,
-                iterations=1, reach=1.5, caps=self.ref_peak)
+                iterations=1, reach=1.5, caps=self.ref_peak, lopsided=lopsidedness)
             ok &= (area >= cfg.min_area_ratio * self.ref_area) & (peak >= 0.5 * self.ref_peak)
             ok &= _moves_with_its_lip(est - self.pos, ok)
         # each marker nearest its own prediction (else it took a neighbour's sticker)
@@ -660,7 +666,25 @@ class _Tracker:
                                        self.radii)
         self._pressed = {pair: left - 1 for pair, left in self._pressed.items()
                          if left > 1 and not ok[list(pair)].any()}
-        return np.where(cut[:, None], np.nan, new), conf
+        reported = self._outlined(frame, new, ok & (lopsidedness > LOPSIDED), pred)
+        return np.where(cut[:, None], np.nan, reported), conf
+
+    def _outlined(self, frame: np.ndarray, points: np.ndarray, lopsided: np.ndarray,
+                  pred: np.ndarray) -> np.ndarray:
+        """``points`` (16, 2) px (NaN: lost) with the centre of each sticker that shows
+        ``lopsided`` (16,) (a part hidden, a highlight: its centroid is off) moved to that of
+        the ellipse its edge fits, where one fits well (:func:`_trusted_outlines`). The lost
+        markers' stickers, where ``pred`` (16, 2) px puts them, are kept clear of too: one
+        may be there, merged with a found one."""
+        if not lopsided.any():
+            return points
+        there = np.where(np.isnan(points), pred, points)
+        centres, axes, rms, kept = fit_outlines(frame, there, self.shapes, weights=self.weights,
+                                                which=lopsided,
+                                                present=np.isfinite(there[:, 0]))
+        usual = ellipse_frames(self.shapes)[1]
+        return np.where(_trusted_outlines(points, centres, axes, rms, kept, usual)[:, None],
+                        centres, points)
 
     def _labelled_partly(self, blobs: Blobs, pred: np.ndarray, seen: np.ndarray):
         """(16, 2) px: where 12-15 clean blobs (:func:`_clean_of`) put each marker, read by
@@ -1394,6 +1418,19 @@ def _confidence(found: np.ndarray, area_ratio: np.ndarray, moved_ratio: np.ndarr
             moved = min(max(moved_ratio[i], 0.0), 1.0)
             out[i] = min(max(area_ratio[i], 0.0), 1.0) * (1.0 - 0.5 * (moved * moved))
     return out
+
+
+def _trusted_outlines(points: np.ndarray, centres: np.ndarray, axes: np.ndarray,
+                      rms: np.ndarray, kept: np.ndarray, usual: np.ndarray) -> np.ndarray:
+    """(M,) bool: which outline ``centres`` (M, 2) px (:func:`fit_outlines`; semi-axes
+    ``axes`` (M, 2) px, edge points' ``rms`` (M,) px and ``kept`` (M,)) to report instead of
+    the centroids ``points`` (M, 2) px: those fitted to most of the edge, closely, on a
+    sticker wide enough for its edge to fix its centre and no longer than 1.3 times its
+    ``usual`` (M,) semi-major axis px (else two stickers merged), moved over 0.3 px (less is
+    within the centroid's own error) but less than 0.35 of the semi-major axis."""
+    moved = np.linalg.norm(centres - points, axis=1)  # (NaN compares False)
+    return ((kept >= OUTLINE_KEPT) & (rms < OUTLINE_RMS) & (axes[:, 1] >= OUTLINE_MINOR)
+            & (axes[:, 0] <= 1.3 * usual) & (moved > 0.3) & (moved < 0.35 * axes[:, 0]))
 
 
 @numba.njit(cache=True, nogil=True)

@@ -1,12 +1,13 @@
 """Sticker images: colour weights and mask, blob statistics, the whole-frame search,
 sub-pixel centres of image ellipses (touching, overlapping, lit unequally), the overlapping
-pair's shape fit and its Jacobian."""
+pair's shape fit and its Jacobian, and the outline fit of stickers that do not show whole."""
 
 import cv2
 import numpy as np
 import pytest
 
 from lipanim import stickers as st
+from lipanim import track as tr
 from lipanim.config import TrackConfig
 
 
@@ -17,10 +18,10 @@ def test_colour_weights_are_the_hue_minus_its_grey():
         (0, 10), (170, 179)]
 
 
-def _ellipses(centres, shapes, size=(60, 80), samples=8, colours=None):
+def _ellipses(centres, shapes, size=(60, 80), samples=8, colours=None, over=None):
     """(H, W, 3) uint8: ellipses (second moments ``shapes`` (N, 2, 2) px² about ``centres``
     (N, 2) px; RGB ``colours``, all sticker green by default) on flat skin, anti-aliased by
-    supersampling; later ones in front."""
+    supersampling; later ones in front, and ``over`` them a (region(x, y), RGB) pair."""
     h, w = size
     sub = (np.arange(samples) + 0.5) / samples - 0.5
     ys, xs = np.mgrid[0:h * samples, 0:w * samples]
@@ -32,6 +33,9 @@ def _ellipses(centres, shapes, size=(60, 80), samples=8, colours=None):
         q = np.linalg.inv(4.0 * np.asarray(s))
         dx, dy = px - c[0], py - c[1]
         image[q[0, 0] * dx * dx + 2 * q[0, 1] * dx * dy + q[1, 1] * dy * dy <= 1.0] = colour
+    if over is not None:
+        region, colour = over
+        image[region(px, py)] = colour
     return np.rint(image.reshape(h, samples, w, samples, 3).mean(axis=(1, 3))).astype(np.uint8)
 
 
@@ -200,6 +204,71 @@ def test_the_pair_fits_normal_equations_are_those_of_the_dense_forward_differenc
     assert 0 < (dense != 0).any(axis=0).mean() < 0.1
 
 
+# What hides part of a sticker of semi-axes 9 and 7 px at (40.3, 29.6), turned by 0.4 rad:
+# the other lip over its lower quarter, the dark mouth opening as a wedge into it, teeth as a
+# band across it, a white gloss highlight off its middle.
+_HIDDEN = {
+    "the other lip": (lambda x, y: y > 33.6, (170.0, 70.0, 80.0)),
+    "the mouth opening": (lambda x, y: (x > 40.3) & (np.abs(y - 29.6) < 0.55 * (x - 40.3)),
+                          (25.0, 12.0, 15.0)),
+    "teeth": (lambda x, y: np.abs(y - 31.0) < 1.6, (235.0, 232.0, 220.0)),
+    "a gloss highlight": (lambda x, y: (x - 36.3) ** 2 + (y - 27.0) ** 2 < 9.0,
+                          (200.0, 245.0, 205.0)),
+}
+
+
+@pytest.mark.parametrize("hidden", list(_HIDDEN))
+def test_the_outline_of_a_sticker_that_does_not_show_whole_gives_its_centre(hidden):
+    """The centroid of what shows is off by ½ to 1½ px; the sticker shows lopsided, and the
+    ellipse its edge fits is centred within 0.4 px of the whole sticker's, a third of the
+    centroid's error or less (0.02-0.15 px but where the other lip cuts it: 0.34)."""
+    centre, shape = np.array([[40.3, 29.6]]), np.array([_ellipse_shape(9, 7, 0.4)])
+    image = _ellipses(centre, shape, over=_HIDDEN[hidden])
+    weights = st.colour_weights("green")
+    # the tracker knows it by what shows of it: its moments
+    *_, usual, _ = st.refine_centres(image, centre + 0.6, st.circle_shapes(np.array([9.0])),
+                                     weights=weights)
+    lopsided = np.zeros(1)
+    found, *_ = st.refine_centres(image, centre + 0.6, usual, weights=weights,
+                                  lopsided=lopsided)
+    assert np.linalg.norm(found - centre) > 0.4
+    assert lopsided[0] > tr.LOPSIDED
+    outline, axes, rms, kept = st.fit_outlines(image, found, usual, weights=weights,
+                                               which=np.ones(1, bool), present=np.ones(1, bool))
+    error = np.linalg.norm(outline - centre)
+    assert error < 0.4 and error < 0.3 * np.linalg.norm(found - centre), outline - centre
+    np.testing.assert_allclose(axes[0], [9, 7], atol=0.4)
+    assert tr._trusted_outlines(found, outline, axes, rms, kept, np.array([9.0]))[0]
+
+
+def test_a_whole_sticker_is_symmetric_and_its_outline_is_its_centroid():
+    centre, shape = np.array([[40.3, 29.6]]), np.array([_ellipse_shape(9, 5, 0.4)])
+    image = _ellipses(centre, shape)
+    weights = st.colour_weights("green")
+    lopsided = np.zeros(1)
+    found, *_ = st.refine_centres(image, centre + 0.6, shape, weights=weights,
+                                  lopsided=lopsided)
+    assert lopsided[0] < 0.05
+    outline, axes, rms, kept = st.fit_outlines(image, found, shape, weights=weights,
+                                               which=np.ones(1, bool), present=np.ones(1, bool))
+    assert np.linalg.norm(outline - centre) < 0.05 and np.linalg.norm(found - centre) < 0.05
+    assert kept[0] == st.OUTLINE_RAYS
+    assert not tr._trusted_outlines(found, outline, axes, rms, kept, np.array([9.0]))[0]
+
+
+def test_no_outline_is_fitted_where_a_neighbours_sticker_touches():
+    """The sticker in front hides the edge of the one behind: its outline would be a guess.
+    Stickers apart are fitted."""
+    shapes = np.array([_ellipse_shape(9, 6, 0.0)] * 2)
+    weights = st.colour_weights("green")
+    for gap, fitted in ((11.5, False), (24.0, True)):
+        centres = np.array([[40.0, 18.0], [41.0, 18.0 + gap]])
+        image = _ellipses(centres, shapes)
+        outline, *_ = st.fit_outlines(image, centres, shapes, weights=weights,
+                                      which=np.array([True, False]), present=np.ones(2, bool))
+        assert np.isfinite(outline[0]).all() == fitted and np.isnan(outline[1]).all()
+
+
 def test_compiled_kernels_stay_inside_the_image():
     """numba does not check bounds: boxes and windows reaching past the image are clipped
     (a box off the image is empty, a sticker predicted off it is not moved)."""
@@ -212,3 +281,9 @@ def test_compiled_kernels_stay_inside_the_image():
     found, area, *_ = st.refine_centres(image, far, st.circle_shapes(np.full(2, 4.0)),
                                         weights=st.colour_weights("green"))
     assert np.array_equal(found, far) and (area == 0).all()
+    near = np.array([[2.0, 3.0], [11.0, 9.0]])
+    outline, *_ = st.fit_outlines(image, np.vstack([far, near]),
+                                  st.circle_shapes(np.full(4, 4.0)),
+                                  weights=st.colour_weights("green"), which=np.ones(4, bool),
+                                  present=np.ones(4, bool))
+    assert np.isnan(outline).all()

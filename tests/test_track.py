@@ -959,6 +959,27 @@ def test_a_half_hidden_marker_is_lost_not_misplaced(scene):
     assert np.isnan(points[6:, 2]).all() and np.isfinite(points[:6, 2]).all()
 
 
+def test_a_sticker_with_a_highlight_is_reported_at_its_centre(scene, monkeypatch):
+    """A gloss highlight off a sticker's middle takes weight from the centroid of what
+    shows; the ellipse its edge fits is centred on the sticker (the tracker itself follows
+    the centroid either way: the same markers are found)."""
+    truth, visible = scene
+    frames = render(truth[:12], visible[:12], radius=7.0)
+    ys, xs = np.mgrid[:480, :640]
+    for i in range(6, 12):  # a pale spot 3 px across, 3 px up and left of outer_2's centre
+        x, y = truth[i, 2] - 3.0
+        spot = np.hypot(xs - x, ys - y) < 3.0
+        frames[i][spot] = (0.4 * frames[i][spot] + 0.6 * 235).astype(np.uint8)
+    points, _ = tr.track(frames, config=TrackConfig())
+    error = np.linalg.norm(points[6:, 2] - truth[6:12, 2], axis=1)
+    monkeypatch.setattr(tr, "LOPSIDED", np.inf)  # the centroids alone
+    centroids, _ = tr.track(frames, config=TrackConfig())
+    off = np.linalg.norm(centroids[6:, 2] - truth[6:12, 2], axis=1)
+    assert (off > 0.4).all() and (error < 0.1).all(), (off, error)  # ~0.45 and ~0.04
+    assert np.array_equal(np.isnan(points), np.isnan(centroids))
+    np.testing.assert_array_equal(points[:6], centroids[:6])
+
+
 def _ellipse_image(semi_x: float, semi_y: float, *, cut_right: float = np.inf) -> np.ndarray:
     """(40, 40, 3) uint8: a green ellipse of semi-axes ``semi_x``, ``semi_y`` px at (20, 20)
     on skin, anti-aliased (8× supersampled), right of x = 20 + ``cut_right`` px skin."""
