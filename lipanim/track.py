@@ -1420,6 +1420,7 @@ def _confidence(found: np.ndarray, area_ratio: np.ndarray, moved_ratio: np.ndarr
     return out
 
 
+@numba.njit(cache=True, nogil=True)
 def _trusted_outlines(points: np.ndarray, centres: np.ndarray, axes: np.ndarray,
                       rms: np.ndarray, kept: np.ndarray, usual: np.ndarray) -> np.ndarray:
     """(M,) bool: which outline ``centres`` (M, 2) px (:func:`fit_outlines`; semi-axes
@@ -1428,9 +1429,13 @@ def _trusted_outlines(points: np.ndarray, centres: np.ndarray, axes: np.ndarray,
     sticker wide enough for its edge to fix its centre and no longer than 1.3 times its
     ``usual`` (M,) semi-major axis px (else two stickers merged), moved over 0.3 px (less is
     within the centroid's own error) but less than 0.35 of the semi-major axis."""
-    moved = np.linalg.norm(centres - points, axis=1)  # (NaN compares False)
-    return ((kept >= OUTLINE_KEPT) & (rms < OUTLINE_RMS) & (axes[:, 1] >= OUTLINE_MINOR)
-            & (axes[:, 0] <= 1.3 * usual) & (moved > 0.3) & (moved < 0.35 * axes[:, 0]))
+    out = np.zeros(len(points), dtype=np.bool_)
+    for i in range(len(points)):
+        moved = math.hypot(centres[i, 0] - points[i, 0], centres[i, 1] - points[i, 1])
+        out[i] = (kept[i] >= OUTLINE_KEPT and rms[i] < OUTLINE_RMS  # (NaN compares False)
+                  and axes[i, 1] >= OUTLINE_MINOR and axes[i, 0] <= 1.3 * usual[i]
+                  and 0.3 < moved < 0.35 * axes[i, 0])
+    return out
 
 
 @numba.njit(cache=True, nogil=True)
