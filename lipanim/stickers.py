@@ -974,6 +974,7 @@ def _robust_conic(qx, qy, valid, keep, scale, inside, outside):
 
 @numba.njit(cache=True, nogil=True)
 def _outlines(frame, weights, centres, shapes, which, present, rays, inside, outside):
+    """:func:`fit_outlines` (see there), compiled: centres, semi-axes, RMS, points kept."""
     h, w = frame.shape[0], frame.shape[1]
     m = centres.shape[0]
     unit, semi = ellipse_frames(shapes)
@@ -1055,7 +1056,7 @@ def _outline(frame, weights, cx, cy, i, centres, unit, semi, present, level, ski
             ax = uj[0, 0] * (cx - centres[j, 0]) + uj[0, 1] * (cy - centres[j, 1])
             ay = uj[1, 0] * (cx - centres[j, 0]) + uj[1, 1] * (cy - centres[j, 1])
             bx, by = uj[0, 0] * ux + uj[0, 1] * uy, uj[1, 0] * ux + uj[1, 1] * uy
-            grown = (1.0 + 1.5 / max(semi[j], 1.0)) ** 2 * 1.0
+            grown = (1.0 + 1.5 / max(semi[j], 1.0)) ** 2  # ρ² of its ellipse grown 1.5 px
             qa, qb, qc = bx * bx + by * by, ax * bx + ay * by, ax * ax + ay * ay - grown
             disc = qb * qb - qa * qc
             if disc <= 0.0:
