@@ -666,7 +666,7 @@ class _Tracker:
                                        self.radii)
         self._pressed = {pair: left - 1 for pair, left in self._pressed.items()
                          if left > 1 and not ok[list(pair)].any()}
-        reported = self._outlined(frame, new, ok & (lopsidedness > LOPSIDED), pred)
+        reported = self._outlined(frame, new, _to_outline(ok, lopsidedness), pred)
         return np.where(cut[:, None], np.nan, reported), conf
 
     def _outlined(self, frame: np.ndarray, points: np.ndarray, lopsided: np.ndarray,
@@ -1418,6 +1418,16 @@ def _confidence(found: np.ndarray, area_ratio: np.ndarray, moved_ratio: np.ndarr
             moved = min(max(moved_ratio[i], 0.0), 1.0)
             out[i] = min(max(area_ratio[i], 0.0), 1.0) * (1.0 - 0.5 * (moved * moved))
     return out
+
+
+def _to_outline(ok: np.ndarray, lopsidedness: np.ndarray) -> np.ndarray:
+    """(16,) bool: the found (``ok`` (16,)) markers whose sticker's edge is fitted: those
+    more ``lopsidedness`` (16,) px than :data:`LOPSIDED`, but not one of the lips' inner
+    pair of a column while the other is lost (pressed together, the lost one may be under
+    it, and the outline would be of both)."""
+    fit = ok & (lopsidedness > LOPSIDED)
+    fit[_ACROSS] &= ok[_ACROSS[:, ::-1]]
+    return fit
 
 
 @numba.njit(cache=True, nogil=True)

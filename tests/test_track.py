@@ -980,6 +980,15 @@ def test_a_sticker_with_a_highlight_is_reported_at_its_centre(scene, monkeypatch
     np.testing.assert_array_equal(points[:6], centroids[:6])
 
 
+def test_an_inner_sticker_is_not_outlined_while_its_pressed_partner_is_lost():
+    ok = np.ones(16, dtype=bool)
+    ok[13] = False  # inner_5, under inner_3 (the lips pressed together)
+    lopsidedness = np.full(16, 2 * tr.LOPSIDED)
+    lopsidedness[0] = 0.5 * tr.LOPSIDED  # outer_0 symmetric: its centroid stands
+    fitted = tr._to_outline(ok, lopsidedness)
+    assert not fitted[[0, 11, 13]].any() and fitted[np.r_[1:11, 12, 14, 15]].all()
+
+
 def _ellipse_image(semi_x: float, semi_y: float, *, cut_right: float = np.inf) -> np.ndarray:
     """(40, 40, 3) uint8: a green ellipse of semi-axes ``semi_x``, ``semi_y`` px at (20, 20)
     on skin, anti-aliased (8× supersampled), right of x = 20 + ``cut_right`` px skin."""
