@@ -791,32 +791,33 @@ def _bilinear(frame, x, y, weights):
 
 
 @numba.njit(cache=True, nogil=True)
-def _solved5(a, b, x):
-    """x (5,) with a x = b, a (5, 5) (a and b are overwritten): Gaussian elimination with
-    partial pivoting; NaN where a is singular."""
-    n = 5
-    for k in range(n):
-        p = k
-        for r in range(k + 1, n):
-            if abs(a[r, k]) > abs(a[p, k]):
-                p = r
-        if abs(a[p, k]) < 1e-12:
-            x[:] = np.nan
-            return
-        if p != k:
-            for q in range(n):
-                a[k, q], a[p, q] = a[p, q], a[k, q]
-            b[k], b[p] = b[p], b[k]
-        for r in range(k + 1, n):
-            f = a[r, k] / a[k, k]
-            for q in range(k, n):
-                a[r, q] -= f * a[k, q]
-            b[r] -= f * b[k]
-    for k in range(n - 1, -1, -1):
-        s = b[k]
-        for q in range(k + 1, n):
-            s -= a[k, q] * x[q]
-        x[k] = s / a[k, k]
+def solve_small(a: np.ndarray, b: np.ndarray, tiny: float = -1.0) -> np.ndarray:
+    """x (n,) with ``a`` (n, n) x = ``b`` (n,), by Gaussian elimination with partial pivoting
+    (a few unknowns: numba compiles this in a fraction of np.linalg.solve's time); NaN where
+    a pivot is no larger than ``tiny`` (singular)."""
+    n = len(b)
+    m, x = a.copy(), b.copy()
+    for col in range(n):
+        pivot = col
+        for row in range(col + 1, n):
+            if abs(m[row, col]) > abs(m[pivot, col]):
+                pivot = row
+        if abs(m[pivot, col]) <= tiny:
+            return np.full(n, np.nan)
+        if pivot != col:
+            for j in range(n):
+                m[col, j], m[pivot, j] = m[pivot, j], m[col, j]
+            x[col], x[pivot] = x[pivot], x[col]
+        for row in range(col + 1, n):
+            factor = m[row, col] / m[col, col]
+            for j in range(col, n):
+                m[row, j] -= factor * m[col, j]
+            x[row] -= factor * x[col]
+    for row in range(n - 1, -1, -1):
+        for j in range(row + 1, n):
+            x[row] -= m[row, j] * x[j]
+        x[row] /= m[row, row]
+    return x
 
 
 @numba.njit(cache=True, nogil=True)
@@ -855,12 +856,12 @@ def _add_point(sums, x, y):
 @numba.njit(cache=True, nogil=True)
 def _solved_sums(sums, a, b, x):
     """The conic x (5,) of the normal equations in ``sums`` (31,: their upper triangle)
-    (``a``, ``b``: work)."""
+    (``a``, ``b``: work); NaN where they are singular."""
     for r in range(5):
         for q in range(r, 5):
             a[r, q] = a[q, r] = sums[5 * r + q]
         b[r] = sums[25 + r]
-    _solved5(a, b, x)
+    x[:] = solve_small(a, b, 1e-12)
 
 
 @numba.njit(cache=True, nogil=True)

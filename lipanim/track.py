@@ -104,6 +104,7 @@ from lipanim.stickers import (
     fit_outlines,
     fit_overlapping_pair,
     refine_centres,
+    solve_small,
     warm_up,
 )
 
@@ -1213,7 +1214,7 @@ def _shape_solved(mean: np.ndarray, basis: np.ndarray, observed: np.ndarray,
                 normal[i, j] += weights[n] * column[i] * column[j]
     for i in range(k):
         normal[i, i] += 1.0
-    return _solve_small(normal, rhs)
+    return solve_small(normal, rhs)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -1228,33 +1229,6 @@ def _shape_points(mean: np.ndarray, basis: np.ndarray, x: np.ndarray) -> np.ndar
             value += basis[o, i] * x[i]
         points[o // 2, o % 2] = value + x[k + o % 2] if len(x) > k else value
     return points
-
-
-@numba.njit(cache=True, nogil=True)
-def _solve_small(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """x (n,) with ``a`` (n, n) x = ``b`` (n,), by Gaussian elimination with partial pivoting
-    (a few unknowns: numba compiles this in a fraction of np.linalg.solve's time)."""
-    n = len(b)
-    m, x = a.copy(), b.copy()
-    for col in range(n):
-        pivot = col
-        for row in range(col + 1, n):
-            if abs(m[row, col]) > abs(m[pivot, col]):
-                pivot = row
-        if pivot != col:
-            for j in range(n):
-                m[col, j], m[pivot, j] = m[pivot, j], m[col, j]
-            x[col], x[pivot] = x[pivot], x[col]
-        for row in range(col + 1, n):
-            factor = m[row, col] / m[col, col]
-            for j in range(col, n):
-                m[row, j] -= factor * m[col, j]
-            x[row] -= factor * x[col]
-    for row in range(n - 1, -1, -1):
-        for j in range(row + 1, n):
-            x[row] -= m[row, j] * x[j]
-        x[row] /= m[row, row]
-    return x
 
 
 # Pairs (a, b) of marker indices where a must lie above b (smaller y) and (c, d) where c must

@@ -1276,7 +1276,7 @@ def test_the_small_solver_solves_as_lapack_does():
             system = a @ a.T + np.diag(np.r_[np.ones(n - 1), 0.0]) + 1e-9 * np.eye(n)
             b = rng.normal(size=n)
             expected = np.linalg.solve(system, b)
-            np.testing.assert_allclose(tr._solve_small(system, b), expected,
+            np.testing.assert_allclose(tr.solve_small(system, b), expected,
                                        rtol=1e-6, atol=1e-9 * np.abs(expected).max())
 
 
