@@ -330,27 +330,33 @@ def _outside_z(z1, z2, u00, u01, u10, u11):
 
 @numba.njit(cache=True, nogil=True)
 def _select(values, k):
-    """The k-th smallest of ``values`` (N,) (reordered in place): Hoare's selection."""
-    lo, hi = 0, len(values) - 1
-    while lo < hi:
-        pivot = values[(lo + hi) // 2]
-        i, j = lo, hi
-        while i <= j:
-            while values[i] < pivot:
-                i += 1
-            while values[j] > pivot:
-                j -= 1
-            if i <= j:
-                values[i], values[j] = values[j], values[i]
-                i += 1
-                j -= 1
-        if k <= j:
-            hi = j
-        elif k >= i:
-            lo = i
-        else:
-            break
-    return values[k]
+    """The k-th smallest of ``values`` (N,) (reordered in place): quickselect with a
+    median-of-three pivot and three-way partitions (skin gives many equal values) that do
+    not branch on the values (a branch on them mispredicts half the time: the median and
+    spread of a sticker window's 136-value border take 1.4 µs, 2.0 with Hoare's)."""
+    lo, hi = 0, len(values)  # k lies in [lo, hi)
+    while hi - lo > 1:
+        a, b, c = values[lo], values[(lo + hi) // 2], values[hi - 1]
+        pivot = max(min(a, b), min(max(a, b), c))
+        less = lo  # those under the pivot to the front, then those equal to it
+        for i in range(lo, hi):
+            v = values[i]
+            values[i] = values[less]
+            values[less] = v
+            less += v < pivot
+        if k < less:
+            hi = less
+            continue
+        equal = less
+        for i in range(less, hi):
+            v = values[i]
+            values[i] = values[equal]
+            values[equal] = v
+            equal += v == pivot
+        if k < equal:
+            return pivot
+        lo = equal
+    return values[lo]
 
 
 @numba.njit(cache=True, nogil=True)

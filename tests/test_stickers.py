@@ -18,6 +18,16 @@ def test_colour_weights_are_the_hue_minus_its_grey():
         (0, 10), (170, 179)]
 
 
+
+def test_select_is_the_kth_smallest_with_many_equal_values():
+    rng = np.random.default_rng(3)
+    for n in [1, 2, 3, 7, 136, 200]:
+        for levels in (2, 5, 1000):  # skin's border: few distinct values, or all apart
+            values = np.round(rng.random(n) * levels) / levels
+            for k in {0, n // 2, n - 1, int(rng.integers(n))}:
+                assert st._select(values.copy(), k) == np.sort(values)[k]
+    assert st._select(np.full(50, 7.0), 25) == 7.0
+
 def _ellipses(centres, shapes, size=(60, 80), samples=8, colours=None, over=None):
     """(H, W, 3) uint8: ellipses (second moments ``shapes`` (N, 2, 2) px² about ``centres``
     (N, 2) px; RGB ``colours``, all sticker green by default) on flat skin, anti-aliased by
