@@ -29,6 +29,7 @@ from lipanim.session import load_truth
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path[:0] = [str(ROOT / "bench"), str(ROOT)]
+from bench_real_motion import ping_pong  # noqa: E402
 from made import generator_digest, is_current, mark_made  # noqa: E402
 
 from tests.trackframes import mouth_motion, render  # noqa: E402
@@ -36,6 +37,8 @@ from tests.trackframes import mouth_motion, render  # noqa: E402
 OUT = Path(__file__).resolve().parent / "out"
 BASELINE_FRAMES = 90
 RUNS = 5  # tracking runs per video: the best and the median rate (the machine is shared)
+MINUTE = 1800  # frames: a minute of 30 fps video, the sample sessions played ping-pong
+MINUTE_RUNS = 2
 
 
 def _discs_session():
@@ -119,9 +122,11 @@ def _opencv(kind: str, frames_bgr, truth, radius: float):
     return points, (len(frames_bgr) - 1) / (time.perf_counter() - started)
 
 
-def _row(name, fps, points, truth, visible) -> str:
+def _row(name, fps, points, truth, visible, ratio=None) -> str:
+    """A table row: rate, then ``ratio`` (a column of its own, if given), then the errors."""
     r = evaluate(points, truth, visible)
-    return (f"| {name} | {fps:,.0f} | {r['rmse_px_all']:.3f} | {r['detection_rate']:.3f} | "
+    rate = f"{fps:,.0f}" if ratio is None else f"{fps:,.0f} | {ratio:.2f}"
+    return (f"| {name} | {rate} | {r['rmse_px_all']:.3f} | {r['detection_rate']:.3f} | "
             f"{r['false_detections']} / {r['hidden']} | {r['misplaced']} | "
             f"{r['identity_swaps']} |")
 
@@ -131,6 +136,7 @@ def main() -> list[str]:
              f"1 process, the best of {RUNS} runs), error against truth on visible markers; "
              "misplaced = tracked > 2 px from the truth; baselines over the first "
              f"{BASELINE_FRAMES} frames, started from the true positions.", ""]
+    samples = []  # (name, frames, truth, visible, its rate) of the sample sessions
     for k, (name, path, truth, visible) in enumerate(
             [_discs_session(), *_rendered_sessions()]):
         started = time.perf_counter()
@@ -148,6 +154,8 @@ def main() -> list[str]:
             points, _ = tr.track(frames, config=TrackConfig())
             rates.append(len(frames) / (time.perf_counter() - started))
         fps, typical = max(rates), float(np.median(rates))
+        if "sample_sessions" in name:
+            samples.append((name.rpartition("/")[2], frames, truth, visible, fps))
         h, w = frames[0].shape[:2]
         lines += [f"{name}: {len(frames)} frames {w}×{h}, decoding (PyAV) {decode:,.0f} "
                   f"frames/s; tracking best of {RUNS} runs {fps:,.0f} frames/s, median "
@@ -171,7 +179,31 @@ def main() -> list[str]:
             lines.append(_row(f"OpenCV {kind} × 16, first {n} frames", base_fps, base,
                               truth[:n], visible[:n]))
         lines.append("")
-    return lines
+    return lines + _minute_rows(samples)
+
+
+def _minute_rows(samples) -> list[str]:
+    """A minute of each sample session (played forward and backward to :data:`MINUTE`
+    frames, its truth likewise: the frames are the same arrays, no copies): what a user's
+    video is like, the first good frame's search done once."""
+    if not samples:
+        return []
+    lines = [f"A minute of video: each sample session played forward and backward to {MINUTE} "
+             f"frames (its truth likewise), tracked alone, the best of {MINUTE_RUNS} runs; "
+             "× 10 s: against its 10 s rate above, in this process.", "",
+             "| session | frames/s | × 10 s | RMSE px | detection rate | false / hidden | "
+             "misplaced | identity swaps |", "|---|---|---|---|---|---|---|---|"]
+    for name, frames, truth, visible, short in samples:
+        index = ping_pong(len(frames), MINUTE)
+        minute = [frames[i] for i in index]
+        rates = []
+        for _ in range(MINUTE_RUNS):
+            started = time.perf_counter()
+            points, _ = tr.track(minute, config=TrackConfig())
+            rates.append(len(minute) / (time.perf_counter() - started))
+        lines.append(_row(name, max(rates), points, truth[index], visible[index],
+                          ratio=max(rates) / short))
+    return lines + [""]
 
 
 if __name__ == "__main__":
