@@ -100,6 +100,30 @@ def test_goal_occluded_markers_reported_lost(name):
     assert _result(name)["false_detections"] == 0
 
 
+@pytest.mark.parametrize("name", ["clean", "noisy"])
+def test_a_minute_of_video_tracks_as_its_first_ten_seconds(name):
+    # a user's video runs for minutes: the sample played forward and backward to a minute
+    # (1,800 frames, the same arrays) has no swap and no hidden marker reported, and is as
+    # accurate as its 10 s, though from the second pass on the tracker's state (its shape
+    # model, the stickers' sizes) comes from more frames. Not hard: there the left outer
+    # corner, hidden in its crease, takes the inner one's sticker for a frame in the second
+    # and third passes (docs/tracking.md, session 21).
+    folder = SESSIONS / name
+    if not (folder / "video.mp4").exists() or not (folder / "truth.json").exists():
+        pytest.skip(f"no sample session {folder}")
+    frames = list(video.read_frames(folder / "video.mp4"))
+    truth = load_truth(folder / "truth.json")
+    cycle = np.r_[np.arange(len(frames)), np.arange(len(frames) - 2, 0, -1)]
+    index = np.resize(cycle, 1800)
+    points, _ = tr.track([frames[i] for i in index], config=TrackConfig())
+    minute = evaluate(points, truth.points2d[index], truth.visible[index])
+    ten = _result(name)
+    assert minute["identity_swaps"] == 0
+    assert minute["false_detections"] == 0
+    assert minute["rmse_px_all"] <= ten["rmse_px_all"] + 0.02
+    assert minute["detection_rate"] >= ten["detection_rate"] - 0.01
+
+
 @pytest.mark.parametrize("degrees", [30, -30])
 def test_a_camera_rolled_about_its_axis_tracks_as_an_upright_one(degrees):
     # a helmet camera mounted askew, a head tilted: the clean session turned about the image
