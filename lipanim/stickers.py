@@ -353,7 +353,7 @@ def _select(values, k):
             values[i] = values[equal]
             values[equal] = v
             equal += v == pivot
-        if k < equal:
+        if k < equal or equal == lo:  # (none at or under it: a NaN pivot)
             return pivot
         lo = equal
     return values[lo]

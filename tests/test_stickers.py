@@ -27,6 +27,7 @@ def test_select_is_the_kth_smallest_with_many_equal_values():
             for k in {0, n // 2, n - 1, int(rng.integers(n))}:
                 assert st._select(values.copy(), k) == np.sort(values)[k]
     assert st._select(np.full(50, 7.0), 25) == 7.0
+    assert np.isnan(st._select(np.full(9, np.nan), 4))  # returns, as Hoare's did
 
 def _ellipses(centres, shapes, size=(60, 80), samples=8, colours=None, over=None):
     """(H, W, 3) uint8: ellipses (second moments ``shapes`` (N, 2, 2) px² about ``centres``
