@@ -100,14 +100,16 @@ def test_goal_occluded_markers_reported_lost(name):
     assert _result(name)["false_detections"] == 0
 
 
-@pytest.mark.parametrize("name", ["clean", "noisy"])
+@pytest.mark.parametrize("name", ["clean", "noisy", pytest.param("hard", marks=pytest.mark.xfail(
+    strict=True, reason="known limit: a hidden outer corner takes the inner one's sticker"))])
 def test_a_minute_of_video_tracks_as_its_first_ten_seconds(name):
     # a user's video runs for minutes: the sample played forward and backward to a minute
     # (1,800 frames, the same arrays) has no swap and no hidden marker reported, and is as
     # accurate as its 10 s, though from the second pass on the tracker's state (its shape
-    # model, the stickers' sizes) comes from more frames. Not hard: there the left outer
+    # model, the stickers' sizes) comes from more frames. Not yet hard: there the left outer
     # corner, hidden in its crease, takes the inner one's sticker for a frame in the second
-    # and third passes (docs/tracking.md, session 21).
+    # and third passes, and 5 more hidden marker-frames are reported (docs/tracking.md,
+    # session 21); strict, so that mending it shows.
     folder = SESSIONS / name
     if not (folder / "video.mp4").exists() or not (folder / "truth.json").exists():
         pytest.skip(f"no sample session {folder}")
