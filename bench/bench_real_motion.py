@@ -38,7 +38,7 @@ from pathlib import Path
 import numpy as np
 from scipy.interpolate import PchipInterpolator
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path[:0] = [str(Path(__file__).resolve().parent), str(Path(__file__).resolve().parents[1])]
 
 from bench_interp import real_motion  # noqa: E402
 from made import generator_digest, is_current, mark_made  # noqa: E402
@@ -48,6 +48,7 @@ from lipanim.config import load_config, override  # noqa: E402
 from lipanim.rigging import DATA, resolve_model, rig_for  # noqa: E402
 from lipanim.session import Session  # noqa: E402
 from lipanim.sessions import run_session  # noqa: E402
+from tests.trackframes import ping_pong  # noqa: E402
 
 OUT = Path(__file__).resolve().parent / "out"
 SESSION = OUT / "real_motion_session"
@@ -81,12 +82,6 @@ def model_motion(points: np.ndarray, rest: np.ndarray) -> tuple[np.ndarray, int,
     ref = int(np.argmin(distance(aligned, INNER_MIDDLES)))
     scale = distance(rest, CORNERS) / distance(aligned[ref], CORNERS)
     return rest + scale * (aligned - aligned[ref]), ref, float(scale)
-
-
-def ping_pong(frames: int, length: int, start: int = 0) -> np.ndarray:
-    """Frame indices start … n-1, n-2 … 0, 1 … n-1, … (``length`` of them)."""
-    cycle = np.r_[np.arange(frames), np.arange(frames - 2, 0, -1)]
-    return np.resize(np.roll(cycle, -start), length)
 
 
 def motion_function(markers: np.ndarray, fps: float, duration: float, start: int):

@@ -29,10 +29,9 @@ from lipanim.session import load_truth
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path[:0] = [str(ROOT / "bench"), str(ROOT)]
-from bench_real_motion import ping_pong  # noqa: E402
 from made import generator_digest, is_current, mark_made  # noqa: E402
 
-from tests.trackframes import mouth_motion, render  # noqa: E402
+from tests.trackframes import mouth_motion, ping_pong, render  # noqa: E402
 
 OUT = Path(__file__).resolve().parent / "out"
 BASELINE_FRAMES = 90
@@ -154,8 +153,8 @@ def main() -> list[str]:
             points, _ = tr.track(frames, config=TrackConfig())
             rates.append(len(frames) / (time.perf_counter() - started))
         fps, typical = max(rates), float(np.median(rates))
-        if "sample_sessions" in name:
-            samples.append((name.rpartition("/")[2], frames, truth, visible, fps))
+        if path.parent.parent == ROOT / "data" / "sample_sessions":
+            samples.append((path.parent.name, frames, truth, visible, fps))
         h, w = frames[0].shape[:2]
         lines += [f"{name}: {len(frames)} frames {w}×{h}, decoding (PyAV) {decode:,.0f} "
                   f"frames/s; tracking best of {RUNS} runs {fps:,.0f} frames/s, median "

@@ -16,6 +16,8 @@ from lipanim.config import TrackConfig
 from lipanim.evaluate import evaluate
 from lipanim.session import load_truth
 
+from .trackframes import ping_pong
+
 SESSIONS = Path(__file__).resolve().parents[1] / "data" / "sample_sessions"
 # name: (largest RMSE px, largest number of identity swaps, least detection rate)
 FLOORS = {"clean": (0.2, 2, 0.88), "noisy": (0.45, 2, 0.9), "hard": (0.55, 2, 0.78)}
@@ -115,8 +117,7 @@ def test_a_minute_of_video_tracks_as_its_first_ten_seconds(name):
         pytest.skip(f"no sample session {folder}")
     frames = list(video.read_frames(folder / "video.mp4"))
     truth = load_truth(folder / "truth.json")
-    cycle = np.r_[np.arange(len(frames)), np.arange(len(frames) - 2, 0, -1)]
-    index = np.resize(cycle, 1800)
+    index = ping_pong(len(frames), 1800)
     points, _ = tr.track([frames[i] for i in index], config=TrackConfig())
     minute = evaluate(points, truth.points2d[index], truth.visible[index])
     ten = _result(name)

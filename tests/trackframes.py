@@ -70,3 +70,9 @@ def render(points: np.ndarray, visible: np.ndarray | None = None, *, width: int 
             image = image + rng.normal(scale=noise, size=image.shape)
         frames[i] = np.clip(np.rint(image), 0, 255).astype(np.uint8)
     return frames
+
+
+def ping_pong(frames: int, length: int, start: int = 0) -> np.ndarray:
+    """Frame indices start … n-1, n-2 … 0, 1 … n-1, … (``length`` of them)."""
+    cycle = np.r_[np.arange(frames), np.arange(frames - 2, 0, -1)]
+    return np.resize(np.roll(cycle, -start), length)
