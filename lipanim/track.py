@@ -110,6 +110,12 @@ from lipanim.stickers import (
 
 _FAR = 1e12
 LOPSIDED = 0.25  # px: a sticker's lopsidedness (refine_centres) beyond which its edge is fitted
+# ... and one that shows under this × its usual area is reported lost: just over half of it
+# shows, its centroid is some 0.4 radii off, and half its edge cut does not fix the ellipse
+# (fit_outlines). The hard sample played for a minute: 5 hidden marker-frames reported 4-5
+# px off; the 56 sessions: 33 marker-frames dropped, 3 hidden, 17 visible 1-5 px off, 13
+# within 1 px, hidden reported 440 → 436; the fourth generator's 12: 71, 57 over 1 px off.
+LOPSIDED_AREA = 0.55
 OUTLINE_KEPT = 14  # an outline is trusted on this many of its 24 edge points, at least,
 OUTLINE_RMS = 0.35  # px: lying this close to its ellipse (RMS), at most,
 OUTLINE_MINOR = 4.0  # px: on a sticker with a semi-minor axis this long, at least
@@ -644,6 +650,8 @@ class _Tracker:
             ok &= ~self._on_a_partners_blob(est, ok, blobs)
             ok &= ~self._lower_lip_slid(est, ok, seen)
         cut = ok & _cut_short(shape, self.shapes, shared, area < CUT_AREA * self.ref_area)
+        if clean is None:
+            cut |= self._corner_unsure(est, ok, seen, blobs)
         if clean is None and not ok.all():
             est, area, peak, ok = self._complete_pairs(frame, blobs, pred, est, area, peak,
                                                        ok)
@@ -654,6 +662,8 @@ class _Tracker:
         whole = ok & (shared <= 0) & (area >= 0.9 * self.ref_area)
         self.shapes[whole] = 0.5 * self.shapes[whole] + 0.5 * shape[whole]
         new = self._refit_overlapping(frame, new, ok, shared)
+        outline = _to_outline(ok, lopsidedness)
+        cut |= outline & (area < LOPSIDED_AREA * self.ref_area)  # its centre is not known
         conf = _confidence(ok & ~cut, area / self.ref_area, moved / gates)
         self.prev, self.pos = self.pos, new
         self.absent &= ~ok
@@ -667,7 +677,7 @@ class _Tracker:
                                        self.radii)
         self._pressed = {pair: left - 1 for pair, left in self._pressed.items()
                          if left > 1 and not ok[list(pair)].any()}
-        reported = self._outlined(frame, new, _to_outline(ok, lopsidedness), pred)
+        reported = self._outlined(frame, new, outline & ~cut, pred)
         return np.where(cut[:, None], np.nan, reported), conf
 
     def _outlined(self, frame: np.ndarray, points: np.ndarray, lopsided: np.ndarray,
@@ -893,7 +903,8 @@ class _Tracker:
                         clear.append(mine)
                     if not ok[mine] or ok[theirs]:
                         continue
-                    j, thickness = _own_sticker_back(self.anchor, self.radius, mine, theirs, est, c)
+                    j, thickness = _own_sticker_back(self.anchor, self.radius, mine, theirs,
+                                                     est, c, -1.0)
                     if np.isnan(thickness):
                         continue
                     asked += 1  # a column that can tell
@@ -936,14 +947,35 @@ class _Tracker:
         c = blobs.centres
         if len(c) == 0:
             return drop
-        corners = [(m, t) for m, t in ((0, 8), (8, 0), (4, 12), (12, 4)) if ok[m] and not ok[t]]
+        corners = [(m, t) for m, t in _CORNERS if ok[m] and not ok[t]]
         if not corners:
             return drop
         owner = _holders(c, est, ok, 1.5 * self.radius)
         for mine, theirs in corners:
-            j, _ = _own_sticker_back(self.anchor, self.radius, mine, theirs, est, c)
+            j, _ = _own_sticker_back(self.anchor, self.radius, mine, theirs, est, c, -1.0)
             drop[mine] = j >= 0 and owner[j] == -1
         return drop
+
+    def _corner_unsure(self, est: np.ndarray, ok: np.ndarray, seen: np.ndarray,
+                       blobs: Blobs) -> np.ndarray:
+        """(16,) bool: found mouth corner markers whose layer partner, tracked in the last
+        frame (``seen`` (16,)), is lost now, where no blob shows where the partner's sticker
+        would be if this one is right (the two's offset when last seen both, give or take as
+        for :meth:`_corner_on_its_partners`): this one may sit on the partner's sticker, its
+        own hidden in the corner's crease. Reported lost for the frame, tracked on (dropped
+        from the tracking, a right one stays lost for frames: hard's detection −2 points).
+        The hard sample played for a minute: the left outer corner, hidden as the mouth
+        stretched 43 px in a frame, took the inner one's sticker 24 px off in two passes;
+        the 56 sessions: 21 marker-frames dropped, 1 hidden (28 px off) and 4 visible 2-7
+        px off, 16 within 1 px; the fourth independent generator's 12 sessions: 2, within
+        1 px."""
+        unsure = np.zeros(N_MARKERS, dtype=bool)
+        for mine, theirs in _CORNERS:
+            if ok[mine] and seen[mine] and seen[theirs] and not ok[theirs]:
+                j, thickness = _own_sticker_back(self.anchor, self.radius, mine, theirs, est,
+                                                 blobs.centres, 1.0)
+                unsure[mine] = j < 0 and np.isfinite(thickness)
+        return unsure
 
     def _lower_lip_slid(self, est: np.ndarray, ok: np.ndarray, seen: np.ndarray) -> np.ndarray:
         """(16,) bool: the lower lip's found markers when, since the last frame, they moved
@@ -1334,6 +1366,7 @@ _LAYER_PAIRS = [(a, b) for a, b, _ in _PAIRS if (a < 8) != (b < 8)]
 _LAYERS = np.array(_LAYER_PAIRS)
 _ACROSS_PAIRS = [(a, b) for a, b, _ in _PAIRS if a >= 8 and b >= 8]  # the lips' inner markers
 _ACROSS = np.array(_ACROSS_PAIRS)
+_CORNERS = ((0, 8), (8, 0), (4, 12), (12, 4))  # each mouth corner marker and its layer partner
 _MAY_PRESS = np.zeros((N_MARKERS, N_MARKERS), dtype=np.bool_)  # _ACROSS_PAIRS, both ways
 for _a, _b in _ACROSS_PAIRS:
     _MAY_PRESS[_a, _b] = _MAY_PRESS[_b, _a] = True
@@ -1485,18 +1518,19 @@ def _cut_short(measured: np.ndarray, usual: np.ndarray, shared: np.ndarray,
 
 @numba.njit(cache=True, nogil=True)
 def _own_sticker_back(anchor: np.ndarray, radius: float, mine: int, theirs: int,
-                      est: np.ndarray, centres: np.ndarray) -> tuple[int, float]:
+                      est: np.ndarray, centres: np.ndarray, side: float) -> tuple[int, float]:
     """Where marker ``mine``'s own sticker would show if it took its layer partner
-    ``theirs``'s: the index of the blob (``centres`` (N, 2) px, N >= 1) at ``est[mine]``
-    less the two's offset when last seen both (``anchor`` (16, 16, 2) px: every marker where
+    ``theirs``'s (``side`` -1), or where the partner's shows if it did not (``side`` 1): the
+    index of the blob (``centres`` (N, 2) px) at ``est[mine]`` plus ``side`` times
+    the two's offset when last seen both (``anchor`` (16, 16, 2) px: every marker where
     each was last found), within 1.5 ``radius`` or 40 % of that offset (the lip has
-    thickened or thinned since), else -1; and the offset's length, px (NaN when never seen
-    together)."""
+    thickened or thinned since), else (or with no blobs) -1; and the offset's length, px
+    (NaN when never seen together)."""
     ox = anchor[theirs, theirs, 0] - anchor[theirs, mine, 0]
     oy = anchor[theirs, theirs, 1] - anchor[theirs, mine, 1]
     if not (np.isfinite(ox) and np.isfinite(oy)):
         return -1, np.nan
-    bx, by = est[mine, 0] - ox, est[mine, 1] - oy
+    bx, by = est[mine, 0] + side * ox, est[mine, 1] + side * oy
     j, best = 0, np.inf
     for n in range(len(centres)):
         gap = math.hypot(centres[n, 0] - bx, centres[n, 1] - by)
@@ -2307,7 +2341,7 @@ def prepare_kernels() -> None:
                      np.ones(N_MARKERS), np.ones(N_MARKERS))
         _merged_blob(ring, np.ones(N_MARKERS), half, ring, 0, 8, np.ones(N_MARKERS), 1.0, 1.0)
         _own_sticker_back(np.broadcast_to(ring, (N_MARKERS, N_MARKERS, 2)).copy(), 1.0, 0, 8,
-                          ring, ring)
+                          ring, ring, 1.0)
         _gaps(ring, ring)
         _pressed_pairs(half, ring, 1.0, np.zeros((0, 2), dtype=np.int64), half)
         _plausible(np.zeros((N_MARKERS, 2)), np.ones(N_MARKERS, dtype=bool),

@@ -429,6 +429,46 @@ def test_a_corner_on_its_lost_partners_sticker_is_not_trusted():
     assert not tr._Tracker._corner_on_its_partners(tracker, est, ok, blobs).any()
 
 
+def test_a_corner_whose_partner_vanished_without_a_sticker_beside_it_is_unsure():
+    """The mouth stretching 40 px in a frame: the outer corner, its own sticker hidden in
+    the crease, takes the inner one's, and the inner one is lost. Had it not, the inner
+    one's sticker would show a pair's width inside: nothing does, so it is unsure. Kept:
+    with the inner one's sticker there (lost for another reason), where the inner one was
+    lost before this frame, and where both are found."""
+    from types import SimpleNamespace
+
+    truth = mouth_motion(1, seed=3)[0]
+    tracker = SimpleNamespace(radius=6.0, anchor=np.broadcast_to(truth, (16, 16, 2)).copy())
+    seen = np.ones(16, dtype=bool)
+    stretched = truth.copy()
+    stretched[[0, 8]] -= [40.0, 0.0]
+    est = stretched.copy()
+    est[0] = stretched[8]  # on the inner corner's sticker; its own hidden
+    ok = np.ones(16, dtype=bool)
+    ok[8] = False
+    blobs = st.Blobs(centres=np.delete(stretched, 0, axis=0), areas=np.full(15, np.pi * 36.0))
+    assert np.flatnonzero(tr._Tracker._corner_unsure(tracker, est, ok, seen, blobs)).tolist() \
+        == [0]
+    nothing = st.Blobs(np.zeros((0, 2)), np.zeros(0))
+    assert np.flatnonzero(tr._Tracker._corner_unsure(tracker, est, ok, seen, nothing)).tolist() \
+        == [0]
+    # the outer corner on its own sticker, the inner one's beside it
+    est = stretched.copy()
+    blobs = st.Blobs(centres=stretched.copy(), areas=np.full(16, np.pi * 36.0))
+    assert not tr._Tracker._corner_unsure(tracker, est, ok, seen, blobs).any()
+    # the inner one already lost in the last frame; both found
+    lost_before = seen.copy()
+    lost_before[8] = False
+    assert not tr._Tracker._corner_unsure(tracker, est, ok, lost_before, nothing).any()
+    assert not tr._Tracker._corner_unsure(tracker, est, np.ones(16, dtype=bool), seen,
+                                          nothing).any()
+    # the same on the right: the inner corner found, the outer one lost
+    est, ok = truth.copy(), np.ones(16, dtype=bool)
+    ok[4] = False
+    assert np.flatnonzero(tr._Tracker._corner_unsure(tracker, est, ok, seen, nothing)).tolist() \
+        == [12]
+
+
 def test_a_row_on_the_next_rows_stickers_is_not_trusted():
     """A lower lip snapping up by more than half its thickness against its prediction: its
     inner markers land on its outer stickers, its outer ones are lost. Their own stickers
@@ -978,6 +1018,28 @@ def test_a_sticker_with_a_highlight_is_reported_at_its_centre(scene, monkeypatch
     assert (off > 0.4).all() and (error < 0.1).all(), (off, error)  # ~0.45 and ~0.04
     assert np.array_equal(np.isnan(points), np.isnan(centroids))
     np.testing.assert_array_equal(points[:6], centroids[:6])
+
+
+def test_a_sticker_just_over_half_hidden_is_reported_lost(scene):
+    """An edge (the other lip, a crease) over the left of outer_2's sticker: with just over
+    half of it showing, its centroid is ~3 px off and half its edge does not fix the
+    ellipse, so it is reported lost (and tracked on); with 70 % showing, its edge does, and
+    it is reported at its centre. The other markers are found where they were."""
+    truth, visible = scene
+    frames = render(truth[:12], visible[:12], radius=7.0)
+    without = visible[:12].copy()
+    without[:, 2] = False
+    skin = render(truth[:12], without, radius=7.0)
+    columns = np.arange(640)
+    for i, short in ((6, 0.5), (7, 0.5), (10, 2.0), (11, 2.0)):  # whole in 8 and 9
+        left = columns < truth[i, 2, 0] - short  # the columns this far left of its centre
+        frames[i][:, left] = skin[i][:, left]
+    points, _ = tr.track(frames, config=TrackConfig())
+    assert np.isnan(points[6:8, 2]).all()
+    shown = np.r_[0:6, 8:12]
+    assert (np.linalg.norm(points[shown, 2] - truth[shown, 2], axis=-1) < 0.1).all()
+    others = np.r_[0:2, 3:16]
+    assert (np.linalg.norm(points[:, others] - truth[:12, others], axis=-1) < 0.1).all()
 
 
 def test_an_inner_sticker_is_not_outlined_while_its_pressed_partner_is_lost():

@@ -102,29 +102,46 @@ def test_goal_occluded_markers_reported_lost(name):
     assert _result(name)["false_detections"] == 0
 
 
-@pytest.mark.parametrize("name", ["clean", "noisy", pytest.param("hard", marks=pytest.mark.xfail(
-    strict=True, reason="known limit: a hidden outer corner takes the inner one's sticker"))])
-def test_a_minute_of_video_tracks_as_its_first_ten_seconds(name):
-    # a user's video runs for minutes: the sample played forward and backward to a minute
-    # (1,800 frames, the same arrays) has no swap and no hidden marker reported, and is as
-    # accurate as its 10 s, though from the second pass on the tracker's state (its shape
-    # model, the stickers' sizes) comes from more frames. Not yet hard: there the left outer
-    # corner, hidden in its crease, takes the inner one's sticker for a frame in the second
-    # and third passes, and 5 more hidden marker-frames are reported (docs/tracking.md,
-    # session 21); strict, so that mending it shows.
+def _a_minute(name: str) -> dict:
+    """:func:`evaluate` of the sample session ``name`` played forward and backward to a
+    minute (1,800 frames, the same arrays), tracked once: a user's video runs for minutes,
+    and from the second pass on the tracker's state (its shape model, the stickers' sizes
+    and shapes) comes from more frames."""
     folder = SESSIONS / name
     if not (folder / "video.mp4").exists() or not (folder / "truth.json").exists():
         pytest.skip(f"no sample session {folder}")
-    frames = list(video.read_frames(folder / "video.mp4"))
-    truth = load_truth(folder / "truth.json")
-    index = ping_pong(len(frames), 1800)
-    points, _ = tr.track([frames[i] for i in index], config=TrackConfig())
-    minute = evaluate(points, truth.points2d[index], truth.visible[index])
-    ten = _result(name)
+    if ("minute", name) not in _cache:
+        frames = list(video.read_frames(folder / "video.mp4"))
+        truth = load_truth(folder / "truth.json")
+        index = ping_pong(len(frames), 1800)
+        points, _ = tr.track([frames[i] for i in index], config=TrackConfig())
+        _cache["minute", name] = evaluate(points, truth.points2d[index], truth.visible[index])
+    return _cache["minute", name]
+
+
+@pytest.mark.parametrize("name", ["clean", "noisy", "hard"])
+def test_a_minute_of_video_keeps_every_identity(name):
+    # no swap and no hidden marker reported over a minute, and as many found as in its 10 s
+    # (hard had its hidden left outer corner on the inner one's sticker for a frame in two
+    # passes, and 5 partly hidden marker-frames reported 4-5 px off: _Tracker._corner_unsure,
+    # LOPSIDED_AREA)
+    minute = _a_minute(name)
     assert minute["identity_swaps"] == 0
     assert minute["false_detections"] == 0
-    assert minute["rmse_px_all"] <= ten["rmse_px_all"] + 0.02
-    assert minute["detection_rate"] >= ten["detection_rate"] - 0.01
+    assert minute["detection_rate"] >= _result(name)["detection_rate"] - 0.01
+
+
+@pytest.mark.parametrize("name", ["clean", "noisy", pytest.param("hard", marks=pytest.mark.xfail(
+    strict=True, reason="known limit: a pair fit's long shape holds a corner 5 px off"))])
+def test_a_minute_of_video_is_as_accurate_as_its_first_ten_seconds(name):
+    # Not yet hard (0.382 px against 0.359): at its frame 191 a pair fit of the left
+    # corner's two stickers, both lost, gives the outer one's ellipse a 12 px semi-major
+    # axis (9 before). In the first pass the next refit mends it, moving the centre just
+    # under 3 px; in the second and third it would move it 3.4 px and is refused, and the
+    # refinement, counting the inner sticker's pixels for the long ellipse, holds the outer
+    # corner 5 px off for 6 frames (docs/tracking.md, session 22). Strict, so that mending
+    # it shows.
+    assert _a_minute(name)["rmse_px_all"] <= _result(name)["rmse_px_all"] + 0.02
 
 
 @pytest.mark.parametrize("degrees", [30, -30])
