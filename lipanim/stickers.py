@@ -625,32 +625,36 @@ def _pair_pixels(frame, x0, y0, x1, y1, weights, theta):
 
 
 @numba.njit(cache=True, nogil=True)
-def _covered(px, py, theta, first):
-    """(N,) the soft coverage clip(½ − distance outside, 0, 1) of the pixels at ``px``, ``py``
-    (N,) px by the ellipse of ``theta[first:first + 5]`` (:func:`_ellipse_parameters`), and
-    (N,) px those distances outside (:func:`_outside`), kept for the Jacobian
-    (:func:`_normal_equations`)."""
-    out, distance = np.zeros(len(px)), np.zeros(len(px))
-    for n in range(len(px)):
-        d = _outside(px[n], py[n], theta[first], theta[first + 1], theta[first + 2],
-                     theta[first + 3], 0.0, theta[first + 4])
-        distance[n] = d
-        out[n] = _soft(d)
-    return out, distance
+def _union_model(px, py, observed, theta):
+    """The model of :func:`_fit_union` at the pixels ``px``, ``py`` (N,) px for ``theta``
+    (10,): each ellipse's soft coverage clip(½ − distance outside, 0, 1) (N,) and those
+    distances (N,) px (:func:`_outside`, kept for the Jacobian: :func:`_normal_equations`),
+    their larger (N,) and its squared error against ``observed`` (N,), in one pass."""
+    n = len(px)
+    own0, far0, own1, far1 = np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n)
+    model, squared = np.zeros(n), np.zeros(n)
+    for i in range(n):
+        d0 = _outside(px[i], py[i], theta[0], theta[1], theta[2], theta[3], 0.0, theta[4])
+        d1 = _outside(px[i], py[i], theta[5], theta[6], theta[7], theta[8], 0.0, theta[9])
+        c0, c1 = _soft(d0), _soft(d1)
+        far0[i], far1[i], own0[i], own1[i] = d0, d1, c0, c1
+        m = max(c0, c1)
+        model[i] = m
+        r = m - observed[i]
+        squared[i] = r * r
+    return own0, far0, own1, far1, model, squared.sum()
 
 
 @numba.njit(cache=True, nogil=True)
 def _fit_union(px, py, observed, theta, iterations):
-    """Levenberg–Marquardt of the larger of the two ellipses' coverages (:func:`_covered`)
+    """Levenberg–Marquardt of the larger of the two ellipses' coverages (:func:`_union_model`)
     to ``observed`` (N,) coverage from ``theta`` (10,), forward-difference Jacobian (a
     parameter moves its own ellipse's coverage only), at most ``iterations`` steps (stops
     when a step gains under 0.01 %): the fitted parameters and the squared error."""
     steps = np.zeros(10)
     for p in range(10):
         steps[p] = 0.05 if p % 5 < 2 else abs(theta[p]) * 1e-3 + 1e-6
-    (own0, far0), (own1, far1) = _covered(px, py, theta, 0), _covered(px, py, theta, 5)
-    model = np.maximum(own0, own1)  # its two halves kept for the Jacobian
-    error = ((model - observed) ** 2).sum()
+    own0, far0, own1, far1, model, error = _union_model(px, py, observed, theta)
     damping = 1e-3
     for _ in range(iterations):
         before = error
@@ -662,10 +666,8 @@ def _fit_union(px, py, observed, theta, iterations):
                 damped[p, p] += damping * (normal[p, p] + 1e-9)
             trial = theta + np.linalg.solve(damped, gradient)
             if trial[2] > 0 and trial[4] > 0 and trial[7] > 0 and trial[9] > 0:
-                (mine0, out0), (mine1, out1) = (_covered(px, py, trial, 0),
-                                                _covered(px, py, trial, 5))
-                fitted = np.maximum(mine0, mine1)
-                trial_error = ((fitted - observed) ** 2).sum()
+                mine0, out0, mine1, out1, fitted, trial_error = _union_model(px, py, observed,
+                                                                             trial)
                 if trial_error < error:
                     theta, model, error = trial, fitted, trial_error
                     own0, own1, far0, far1 = mine0, mine1, out0, out1

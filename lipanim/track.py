@@ -1367,6 +1367,9 @@ _LAYERS = np.array(_LAYER_PAIRS)
 _ACROSS_PAIRS = [(a, b) for a, b, _ in _PAIRS if a >= 8 and b >= 8]  # the lips' inner markers
 _ACROSS = np.array(_ACROSS_PAIRS)
 _CORNERS = ((0, 8), (8, 0), (4, 12), (12, 4))  # each mouth corner marker and its layer partner
+_PARTNERS = np.zeros((N_MARKERS, N_MARKERS), dtype=bool)  # _PAIRS, both ways
+for _a, _b, _ in _PAIRS:
+    _PARTNERS[_a, _b] = _PARTNERS[_b, _a] = True
 _MAY_PRESS = np.zeros((N_MARKERS, N_MARKERS), dtype=np.bool_)  # _ACROSS_PAIRS, both ways
 for _a, _b in _ACROSS_PAIRS:
     _MAY_PRESS[_a, _b] = _MAY_PRESS[_b, _a] = True
@@ -1390,11 +1393,7 @@ for _corners, _near in (([0, 8], [0, 8, 1, 7, 9, 15]), ([4, 12], [4, 12, 3, 5, 1
 def _without_its_partner(found: np.ndarray) -> np.ndarray:
     """(16,) bool: the ``found`` (16,) markers whose partner in a pair (:data:`_PAIRS`) is
     not."""
-    alone, found = np.zeros(N_MARKERS, dtype=bool), found.tolist()
-    for a, b, _ in _PAIRS:
-        alone[a] |= found[a] and not found[b]
-        alone[b] |= found[b] and not found[a]
-    return alone
+    return found & (_PARTNERS & ~found).any(axis=1)
 
 
 @numba.njit(cache=True, nogil=True)

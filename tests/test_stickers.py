@@ -195,18 +195,19 @@ def test_the_pair_fits_normal_equations_are_those_of_the_dense_forward_differenc
     theta = np.concatenate([st._ellipse_parameters(c, s) for c, s in zip(centres, shapes,
                                                                           strict=True)])
     py, px = (a.ravel().astype(float) for a in np.mgrid[10:55, 10:65])
-    (own0, far0), (own1, far1) = st._covered(px, py, theta, 0), st._covered(px, py, theta, 5)
+    observed = np.clip(np.random.default_rng(3).normal(0.3, 0.4, len(px)), 0, 1)
+    own0, far0, own1, far1, model, error = st._union_model(px, py, observed, theta)
     own = own0, own1
-    assert np.array_equal(own0, st._covered(px, py, theta, 0)[0])
-    model = np.maximum(*own)
+    assert np.array_equal(model, np.maximum(own0, own1)) and 0 < own0.mean() < 0.5
+    np.testing.assert_allclose(error, ((model - observed) ** 2).sum(), rtol=1e-12)
     steps = np.array([0.05 if p % 5 < 2 else abs(theta[p]) * 1e-3 + 1e-6 for p in range(10)])
     dense = np.zeros((10, len(px)))
     for p in range(10):
         moved = theta.copy()
         moved[p] += steps[p]
         other = own[1] if p < 5 else own[0]
-        dense[p] = (np.maximum(st._covered(px, py, moved, 5 * (p // 5))[0], other) - model) \
-            / steps[p]
+        mine = st._union_model(px, py, observed, moved)[0 if p < 5 else 2]
+        dense[p] = (np.maximum(mine, other) - model) / steps[p]
     observed = np.clip(model + np.random.default_rng(3).normal(0, 0.1, len(px)), 0, 1)
     normal, gradient = st._normal_equations(px, py, theta, steps, own0, own1, far0, far1,
                                             model, observed)

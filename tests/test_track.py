@@ -376,6 +376,18 @@ def test_the_tracker_lets_an_inner_pair_lie_pressed_only_when_it_closed_so():
     assert not tracker._plausible(est, ok, est, pulled)[[10, 14]].any()
 
 
+def test_a_marker_without_its_partner_is_one_whose_pair_partner_is_lost():
+    found = np.ones(16, dtype=bool)
+    assert not tr._without_its_partner(found).any()
+    found[9] = False  # inner_1: in a column with outer_1 above and inner_7 below
+    assert np.flatnonzero(tr._without_its_partner(found)).tolist() == [1, 15]
+    found[[0, 8]] = False  # the left corner pair, both lost: neither is alone
+    assert np.flatnonzero(tr._without_its_partner(found)).tolist() == [1, 15]
+    found[:] = False
+    found[4] = True  # the right outer corner, its inner partner lost
+    assert np.flatnonzero(tr._without_its_partner(found)).tolist() == [4]
+
+
 def test_pressed_together_marks_only_found_inner_pairs_nearer_than_the_limit():
     """Only the two lips' inner markers of a column count, both found, nearer than the limit
     (their areas are then kept out of the usual ones)."""
