@@ -8,6 +8,7 @@ r²/4 · I). Pure functions over numpy arrays; the per-pixel loops are compiled 
 times faster; compiled once per install, cached in ``__pycache__``).
 """
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -70,17 +71,27 @@ def _hue_channel(h: float, shift: float) -> float:
     return 1.0 - max(0.0, min(k, 4.0 - k, 1.0))
 
 
-def _hue_ranges(cfg: TrackConfig) -> list[tuple[int, int]]:
-    """OpenCV hue ranges (0 … 179) covering HUES[colour] ± hue_tolerance."""
-    lo = (HUES[cfg.marker_colour] - cfg.hue_tolerance) / 2.0
-    hi = (HUES[cfg.marker_colour] + cfg.hue_tolerance) / 2.0
-    if cfg.hue_tolerance >= 90:
+def _hue_ranges(colour: str, tolerance: float) -> list[tuple[int, int]]:
+    """OpenCV hue ranges (0 … 179) covering HUES[colour] ± ``tolerance`` degrees."""
+    lo = (HUES[colour] - tolerance) / 2.0
+    hi = (HUES[colour] + tolerance) / 2.0
+    if tolerance >= 90:
         return [(0, 179)]
     if lo < 0:
         return [(0, int(hi)), (int(math.ceil(lo + 180)), 179)]
     if hi > 179:
         return [(int(math.ceil(lo)), 179), (0, int(hi - 180))]
     return [(int(math.ceil(lo)), int(hi))]
+
+
+@functools.cache
+def _hue_table(colour: str, tolerance: float) -> np.ndarray:
+    """(180,) bool: the OpenCV hues of :func:`_hue_ranges` (made once: shared, not to be
+    written)."""
+    hues = np.zeros(180, dtype=np.bool_)
+    for lo, hi in _hue_ranges(colour, tolerance):
+        hues[lo:hi + 1] = True
+    return hues
 
 
 def colour_mask(image: np.ndarray, cfg: TrackConfig, *, roi=None, stride: int = 1) -> np.ndarray:
@@ -91,10 +102,8 @@ def colour_mask(image: np.ndarray, cfg: TrackConfig, *, roi=None, stride: int = 
     h, w = image.shape[:2]
     x0, y0, x1, y1 = (0, 0, w, h) if roi is None else roi
     x0, y0, x1, y1 = max(x0, 0), max(y0, 0), max(min(x1, w), x0), max(min(y1, h), y0)
-    hues = np.zeros(180, dtype=np.bool_)
-    for lo, hi in _hue_ranges(cfg):
-        hues[lo:hi + 1] = True
-    return _hsv_mask(np.ascontiguousarray(image), x0, y0, x1, y1, stride, hues,
+    return _hsv_mask(np.ascontiguousarray(image), x0, y0, x1, y1, stride,
+                     _hue_table(cfg.marker_colour, cfg.hue_tolerance),
                      int(round(cfg.min_saturation * 255)), int(round(cfg.min_value * 255)))
 
 
@@ -141,11 +150,8 @@ def detect_blobs(frame: np.ndarray, cfg: TrackConfig, *, roi=None, stride: int =
     h, w = frame.shape[:2]
     x0, y0, x1, y1 = (0, 0, w, h) if roi is None else roi
     mask = colour_mask(frame, cfg, roi=(x0, y0, x1, y1), stride=stride)
-    areas, centroids = blob_stats(mask)
-    areas *= stride * stride
-    keep = (areas >= cfg.min_area) & (areas <= cfg.max_area)
-    centres = centroids[keep] * stride + (x0, y0)
-    return Blobs(centres=centres.astype(np.float64), areas=areas[keep])
+    return Blobs(*_sized(*blob_stats(mask), int(stride), int(x0), int(y0), float(cfg.min_area),
+                         float(cfg.max_area)))
 
 
 def detect_blobs_whole(frame: np.ndarray, cfg: TrackConfig) -> Blobs:
@@ -166,9 +172,23 @@ def detect_blobs_whole(frame: np.ndarray, cfg: TrackConfig) -> Blobs:
     if ((x0 > 0 and mask[:, 0].any()) or (x1 < w and mask[:, -1].any())
             or (y0 > 0 and mask[0].any()) or (y1 < h and mask[-1].any())):
         return detect_blobs(frame, cfg)
-    areas, centroids = blob_stats(mask, x0, y0)
-    keep = (areas >= cfg.min_area) & (areas <= cfg.max_area)
-    return Blobs(centres=centroids[keep], areas=areas[keep])
+    return Blobs(*_sized(*blob_stats(mask, x0, y0), 1, 0, 0, float(cfg.min_area),
+                         float(cfg.max_area)))
+
+
+@numba.njit(cache=True, nogil=True)
+def _sized(areas: np.ndarray, centroids: np.ndarray, stride: int, x0: int, y0: int,
+           least: float, most: float) -> tuple[np.ndarray, np.ndarray]:
+    """Centres (M, 2) px and areas (M,) px² of the blobs of :func:`blob_stats` (``areas``
+    (N,) and ``centroids`` (N, 2) in a mask of every ``stride``-th pixel from (x0, y0))
+    whose areas in full-resolution px² lie in [``least``, ``most``]."""
+    scaled = areas * (stride * stride)
+    keep = np.flatnonzero((scaled >= least) & (scaled <= most))
+    centres = np.zeros((len(keep), 2))
+    for n in range(len(keep)):
+        centres[n, 0] = centroids[keep[n], 0] * stride + x0
+        centres[n, 1] = centroids[keep[n], 1] * stride + y0
+    return centres, scaled[keep]
 
 
 @numba.njit(cache=True, nogil=True)
@@ -187,8 +207,16 @@ def blob_stats(mask: np.ndarray, x0: int = 0, y0: int = 0) -> tuple[np.ndarray, 
     pixels joined with those touching them in the row above).
     """
     h, w = mask.shape
+    shows = np.zeros(h, dtype=np.bool_)  # rows with a set pixel (a pass that vectorises)
+    for y in range(h):
+        any_set = np.uint8(0)
+        for x in range(w):
+            any_set |= mask[y, x]
+        shows[y] = any_set != 0
     n = 0  # runs of set pixels in the rows
     for y in range(h):
+        if not shows[y]:
+            continue
         for x in range(w):
             if mask[y, x] != 0 and (x == 0 or mask[y, x - 1] == 0):
                 n += 1
@@ -200,7 +228,7 @@ def blob_stats(mask: np.ndarray, x0: int = 0, y0: int = 0) -> tuple[np.ndarray, 
     above = 0  # the first run of the row above
     for y in range(h):
         first = k
-        x = 0
+        x = 0 if shows[y] else w
         while x < w:
             if mask[y, x] == 0:
                 x += 1

@@ -14,7 +14,7 @@ from lipanim.config import TrackConfig
 def test_colour_weights_are_the_hue_minus_its_grey():
     np.testing.assert_allclose(st.colour_weights("green"), [-1 / 3, 2 / 3, -1 / 3], atol=1e-7)
     np.testing.assert_allclose(st.colour_weights("yellow"), [1 / 3, 1 / 3, -2 / 3], atol=1e-7)
-    assert st._hue_ranges(TrackConfig(marker_colour="red", hue_tolerance=20)) == [
+    assert st._hue_ranges("red", 20.0) == [
         (0, 10), (170, 179)]
 
 
@@ -133,7 +133,7 @@ def test_colour_mask_is_opencvs_hsv_range_on_every_colour(cfg):
     hsv = cv2.cvtColor(every, cv2.COLOR_RGB2HSV)
     low = (int(round(cfg.min_saturation * 255)), int(round(cfg.min_value * 255)))
     expected = np.zeros(every.shape[:2], dtype=np.uint8)
-    for lo, hi in st._hue_ranges(cfg):
+    for lo, hi in st._hue_ranges(cfg.marker_colour, cfg.hue_tolerance):
         expected |= cv2.inRange(hsv, (lo, *low), (hi, 255, 255))
     mask = st.colour_mask(every, cfg)
     assert np.array_equal(mask, expected) and 0 < (mask > 0).mean() < 0.3
