@@ -116,6 +116,9 @@ LOPSIDED = 0.25  # px: a sticker's lopsidedness (refine_centres) beyond which it
 # px off; the 56 sessions: 33 marker-frames dropped, 3 hidden, 17 visible 1-5 px off, 13
 # within 1 px, hidden reported 440 → 436; the fourth generator's 12: 71, 57 over 1 px off.
 LOPSIDED_AREA = 0.55
+# a pair fit's ellipse longer than this × its sticker's usual semi-major axis (or the
+# stickers' median) is not taken as its shape (_Tracker._as_long_as_a_disc)
+LONGEST = 1.2
 OUTLINE_KEPT = 14  # an outline is trusted on this many of its 24 edge points, at least,
 OUTLINE_RMS = 0.35  # px: lying this close to its ellipse (RMS), at most,
 OUTLINE_MINOR = 4.0  # px: on a sticker with a semi-minor axis this long, at least
@@ -481,6 +484,7 @@ class _Tracker:
         self.cfg = cfg
         self.shapes = start.shapes.copy()  # (16, 2, 2) px²: each sticker's image ellipse
         self.shapes[~found] = np.median(self.shapes[found], axis=0)
+        self.long = ellipse_frames(self.shapes)[1]  # px: each sticker's usual semi-major axis
         self.h, self.w = frame_shape[:2]
         self.pos = np.where(found[:, None], centres, np.nan)
         self.absent = ~found  # not seen since the labelled frame: its place a guess
@@ -661,6 +665,7 @@ class _Tracker:
         # a sticker seen whole and apart shows its shape (the lip turns it: it changes)
         whole = ok & (shared <= 0) & (area >= 0.9 * self.ref_area)
         self.shapes[whole] = 0.5 * self.shapes[whole] + 0.5 * shape[whole]
+        self.long[whole] = 0.95 * self.long[whole] + 0.05 * ellipse_frames(shape[whole])[1]
         new = self._refit_overlapping(frame, new, ok, shared)
         outline = _to_outline(ok, lopsidedness)
         cut |= outline & (area < LOPSIDED_AREA * self.ref_area)  # its centre is not known
@@ -760,11 +765,23 @@ class _Tracker:
                                                  - shapes[:, 0, 1] * shapes[:, 1, 0]))
             if (residual < 0.3 and np.all(np.linalg.norm(centres - points[pair], axis=1) < 3.0)
                     and np.all((areas > 0.6 * self.ref_area[pair])
-                               & (areas < 1.6 * self.ref_area[pair]))):
+                               & (areas < 1.6 * self.ref_area[pair]))
+                    and self._as_long_as_a_disc(shapes, pair)):
                 self.shapes[pair] = shapes
                 if pressed:
                     points[pair] = centres
         return points
+
+    def _as_long_as_a_disc(self, shapes: np.ndarray, pair: list) -> bool:
+        """Whether the fitted ``shapes`` (2, 2, 2) px² of the stickers ``pair`` are each no
+        longer (semi-major axis) than :data:`LONGEST` times the larger of its usual one and
+        the stickers' median: a disc's image keeps its diameter across any tilt, so a longer
+        one is a smear or two stickers taken for one. Kept, such a shape holds the
+        refinement on the other sticker's pixels, and the refits that would mend it move the
+        centre too far to be taken (the hard sample over a minute: its left outer corner 5
+        px off for 6 frames)."""
+        usual = np.maximum(self.long[pair], _median(self.long))
+        return bool(np.all(ellipse_frames(shapes)[1] <= LONGEST * usual))
 
     def _held_by_its_row(self, est: np.ndarray, ok: np.ndarray, seen: np.ndarray) -> np.ndarray:
         """(16,) bool: the upper lip's outer markers (:data:`_OUTER_UPPER`) found now whose
@@ -1068,9 +1085,10 @@ class _Tracker:
     def _fitted_pair(self, frame, two: np.ndarray, pair: list, axis: int, offset: np.ndarray):
         """Centres (2, 2) px, areas and peaks (2,) of the touching ``pair`` fitted to the
         outline of their merged blob (:func:`fit_overlapping_pair`) from ``two`` (2, 2) px
-        (ordered along ``axis`` as the pair is), then refined; the fitted shapes kept. None
-        where the fit is not close, out of order, nearer together than 0.3 of their
-        ``offset`` (2,) px when last seen, or of other sizes than theirs."""
+        (ordered along ``axis`` as the pair is), then refined; the fitted shapes kept where
+        they are no longer than discs (:meth:`_as_long_as_a_disc`). None where the fit is
+        not close, out of order, nearer together than 0.3 of their ``offset`` (2,) px when
+        last seen, or of other sizes than theirs."""
         fitted, shapes, residual = fit_overlapping_pair(frame, two, self.shapes[pair],
                                                         weights=self.weights)
         sizes = np.pi * 4.0 * np.sqrt(np.abs(np.linalg.det(shapes)))
@@ -1080,7 +1098,8 @@ class _Tracker:
                 and np.all((sizes > 0.6 * self.ref_area[pair])
                            & (sizes < 1.6 * self.ref_area[pair]))):
             return None
-        self.shapes[pair] = shapes
+        if self._as_long_as_a_disc(shapes, pair):
+            self.shapes[pair] = shapes
         c, a, pk, _, _ = refine_centres(frame, fitted, shapes, weights=self.weights,
                                         iterations=3, reach=1.0)
         return c, a, pk
