@@ -113,8 +113,8 @@ LOPSIDED = 0.25  # px: a sticker's lopsidedness (refine_centres) beyond which it
 # ... and one that shows under this × its usual area is reported lost: just over half of it
 # shows, its centroid is some 0.4 radii off, and half its edge cut does not fix the ellipse
 # (fit_outlines). The hard sample played for a minute: 5 hidden marker-frames reported 4-5
-# px off; the 56 sessions: 33 marker-frames dropped, 3 hidden, 17 visible 1-5 px off, 13
-# within 1 px, hidden reported 440 → 436; the fourth generator's 12: 71, 57 over 1 px off.
+# px off; the 56 sessions: 45 marker-frames dropped, 4 hidden, 20 visible 1-5 px off, 21
+# within 1 px, hidden reported 438 → 434; the fourth generator's 12: 72, 58 over 1 px off.
 LOPSIDED_AREA = 0.55
 # a pair fit's ellipse longer than this × its sticker's usual semi-major axis (or the
 # stickers' median) is not taken as its shape (_Tracker._as_long_as_a_disc)
@@ -654,18 +654,16 @@ class _Tracker:
             ok &= ~self._on_a_partners_blob(est, ok, blobs)
             ok &= ~self._lower_lip_slid(est, ok, seen)
         cut = ok & _cut_short(shape, self.shapes, shared, area < CUT_AREA * self.ref_area)
-        if clean is None:
-            cut |= self._corner_unsure(est, ok, seen, blobs)
         if clean is None and not ok.all():
             est, area, peak, ok = self._complete_pairs(frame, blobs, pred, est, area, peak,
                                                        ok)
             est, area, peak, ok = self._split_lost_pairs(frame, blobs, pred, est, area, peak,
                                                          ok)
+        if clean is None:
+            cut |= self._corner_unsure(est, ok, seen, blobs)
         new = np.where(ok[:, None], est, np.nan)
-        # a sticker seen whole and apart shows its shape (the lip turns it: it changes)
-        whole = ok & (shared <= 0) & (area >= 0.9 * self.ref_area)
-        self.shapes[whole] = 0.5 * self.shapes[whole] + 0.5 * shape[whole]
-        self.long[whole] = 0.95 * self.long[whole] + 0.05 * ellipse_frames(shape[whole])[1]
+        whole = ok & (shared <= 0) & (area >= 0.9 * self.ref_area)  # seen whole and apart
+        _learn_shapes(self.shapes, self.long, shape, whole)
         new = self._refit_overlapping(frame, new, ok, shared)
         outline = _to_outline(ok, lopsidedness)
         cut |= outline & (area < LOPSIDED_AREA * self.ref_area)  # its centre is not known
@@ -780,8 +778,9 @@ class _Tracker:
         refinement on the other sticker's pixels, and the refits that would mend it move the
         centre too far to be taken (the hard sample over a minute: its left outer corner 5
         px off for 6 frames)."""
-        usual = np.maximum(self.long[pair], _median(self.long))
-        return bool(np.all(ellipse_frames(shapes)[1] <= LONGEST * usual))
+        semi, median = ellipse_frames(shapes)[1], _median(self.long)
+        return bool(semi[0] <= LONGEST * max(self.long[pair[0]], median)
+                    and semi[1] <= LONGEST * max(self.long[pair[1]], median))
 
     def _held_by_its_row(self, est: np.ndarray, ok: np.ndarray, seen: np.ndarray) -> np.ndarray:
         """(16,) bool: the upper lip's outer markers (:data:`_OUTER_UPPER`) found now whose
@@ -980,12 +979,12 @@ class _Tracker:
         would be if this one is right (the two's offset when last seen both, give or take as
         for :meth:`_corner_on_its_partners`): this one may sit on the partner's sticker, its
         own hidden in the corner's crease. Reported lost for the frame, tracked on (dropped
-        from the tracking, a right one stays lost for frames: hard's detection −2 points).
-        The hard sample played for a minute: the left outer corner, hidden as the mouth
-        stretched 43 px in a frame, took the inner one's sticker 24 px off in two passes;
-        the 56 sessions: 21 marker-frames dropped, 1 hidden (28 px off) and 4 visible 2-7
-        px off, 16 within 1 px; the fourth independent generator's 12 sessions: 2, within
-        1 px."""
+        from the tracking, a right one stays lost for frames: hard's detection −2 points);
+        asked once the lost pairs are completed. The hard sample played for a minute: the
+        left outer corner, hidden as the mouth stretched 43 px in a frame, took the inner
+        one's sticker 24 px off in two passes; the 56 sessions: 20 marker-frames dropped, 1
+        hidden (28 px off) and 4 visible 2-7 px off, 15 within 1 px; the fourth independent
+        generator's 12 sessions: 2, within 1 px."""
         unsure = np.zeros(N_MARKERS, dtype=bool)
         for mine, theirs in _CORNERS:
             if ok[mine] and seen[mine] and seen[theirs] and not ok[theirs]:
@@ -1471,6 +1470,22 @@ def _trusted_outlines(points: np.ndarray, centres: np.ndarray, axes: np.ndarray,
                   and axes[i, 1] >= OUTLINE_MINOR and axes[i, 0] <= 1.3 * usual[i]
                   and 0.3 < moved < 0.35 * axes[i, 0])
     return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _learn_shapes(shapes: np.ndarray, long: np.ndarray, measured: np.ndarray,
+                  whole: np.ndarray) -> None:
+    """Move the ``whole`` (16,) stickers' shapes (16, 2, 2) px² halfway to their
+    ``measured`` second moments (16, 2, 2) px² (a sticker seen whole and apart shows its
+    shape; the lip turns it: it changes) and their usual semi-major axes ``long`` (16,) px
+    5 % towards the measured ones, in place."""
+    semi = ellipse_frames(measured)[1]
+    for i in range(len(whole)):
+        if whole[i]:
+            for a in range(2):
+                for b in range(2):
+                    shapes[i, a, b] = 0.5 * shapes[i, a, b] + 0.5 * measured[i, a, b]
+            long[i] = 0.95 * long[i] + 0.05 * semi[i]
 
 
 @numba.njit(cache=True, nogil=True)
@@ -2355,6 +2370,7 @@ def prepare_kernels() -> None:
         _cut_short(shapes, shapes, np.zeros(N_MARKERS), half)
         _pressed_together(ring, half, 1.0)
         _confidence(half, np.ones(N_MARKERS), np.ones(N_MARKERS))
+        _learn_shapes(shapes.copy(), np.ones(N_MARKERS), shapes, half)
         _usual_sizes(np.ones(N_MARKERS), np.ones(N_MARKERS), half, np.ones(N_MARKERS),
                      np.ones(N_MARKERS), np.ones(N_MARKERS))
         _merged_blob(ring, np.ones(N_MARKERS), half, ring, 0, 8, np.ones(N_MARKERS), 1.0, 1.0)
