@@ -113,12 +113,9 @@ LOPSIDED = 0.25  # px: a sticker's lopsidedness (refine_centres) beyond which it
 # ... and one that shows under this × its usual area is reported lost: just over half of it
 # shows, its centroid is some 0.4 radii off, and half its edge cut does not fix the ellipse
 # (fit_outlines). The hard sample played for a minute: 5 hidden marker-frames reported 4-5
-# px off; the 56 sessions: 45 marker-frames dropped, 4 hidden, 20 visible 1-5 px off, 21
-# within 1 px, hidden reported 438 → 434; the fourth generator's 12: 72, 58 over 1 px off.
+# px off; the 56 sessions: 33 marker-frames dropped, 3 hidden, 17 visible 1-5 px off, 13
+# within 1 px, hidden reported 440 → 436; the fourth generator's 12: 71, 57 over 1 px off.
 LOPSIDED_AREA = 0.55
-# a pair fit's ellipse longer than this × its sticker's usual semi-major axis (or the
-# stickers' median) is not taken as its shape (_Tracker._as_long_as_a_disc)
-LONGEST = 1.2
 OUTLINE_KEPT = 14  # an outline is trusted on this many of its 24 edge points, at least,
 OUTLINE_RMS = 0.35  # px: lying this close to its ellipse (RMS), at most,
 OUTLINE_MINOR = 4.0  # px: on a sticker with a semi-minor axis this long, at least
@@ -484,7 +481,6 @@ class _Tracker:
         self.cfg = cfg
         self.shapes = start.shapes.copy()  # (16, 2, 2) px²: each sticker's image ellipse
         self.shapes[~found] = np.median(self.shapes[found], axis=0)
-        self.long = ellipse_frames(self.shapes)[1]  # px: each sticker's usual semi-major axis
         self.h, self.w = frame_shape[:2]
         self.pos = np.where(found[:, None], centres, np.nan)
         self.absent = ~found  # not seen since the labelled frame: its place a guess
@@ -662,8 +658,9 @@ class _Tracker:
         if clean is None:
             cut |= self._corner_unsure(est, ok, seen, blobs)
         new = np.where(ok[:, None], est, np.nan)
-        whole = ok & (shared <= 0) & (area >= 0.9 * self.ref_area)  # seen whole and apart
-        _learn_shapes(self.shapes, self.long, shape, whole)
+        # a sticker seen whole and apart shows its shape (the lip turns it: it changes)
+        whole = ok & (shared <= 0) & (area >= 0.9 * self.ref_area)
+        self.shapes[whole] = 0.5 * self.shapes[whole] + 0.5 * shape[whole]
         new = self._refit_overlapping(frame, new, ok, shared)
         outline = _to_outline(ok, lopsidedness)
         cut |= outline & (area < LOPSIDED_AREA * self.ref_area)  # its centre is not known
@@ -763,24 +760,11 @@ class _Tracker:
                                                  - shapes[:, 0, 1] * shapes[:, 1, 0]))
             if (residual < 0.3 and np.all(np.linalg.norm(centres - points[pair], axis=1) < 3.0)
                     and np.all((areas > 0.6 * self.ref_area[pair])
-                               & (areas < 1.6 * self.ref_area[pair]))
-                    and self._as_long_as_a_disc(shapes, pair)):
+                               & (areas < 1.6 * self.ref_area[pair]))):
                 self.shapes[pair] = shapes
                 if pressed:
                     points[pair] = centres
         return points
-
-    def _as_long_as_a_disc(self, shapes: np.ndarray, pair: list) -> bool:
-        """Whether the fitted ``shapes`` (2, 2, 2) px² of the stickers ``pair`` are each no
-        longer (semi-major axis) than :data:`LONGEST` times the larger of its usual one and
-        the stickers' median: a disc's image keeps its diameter across any tilt, so a longer
-        one is a smear or two stickers taken for one. Kept, such a shape holds the
-        refinement on the other sticker's pixels, and the refits that would mend it move the
-        centre too far to be taken (the hard sample over a minute: its left outer corner 5
-        px off for 6 frames)."""
-        semi, median = ellipse_frames(shapes)[1], _median(self.long)
-        return bool(semi[0] <= LONGEST * max(self.long[pair[0]], median)
-                    and semi[1] <= LONGEST * max(self.long[pair[1]], median))
 
     def _held_by_its_row(self, est: np.ndarray, ok: np.ndarray, seen: np.ndarray) -> np.ndarray:
         """(16,) bool: the upper lip's outer markers (:data:`_OUTER_UPPER`) found now whose
@@ -1084,10 +1068,9 @@ class _Tracker:
     def _fitted_pair(self, frame, two: np.ndarray, pair: list, axis: int, offset: np.ndarray):
         """Centres (2, 2) px, areas and peaks (2,) of the touching ``pair`` fitted to the
         outline of their merged blob (:func:`fit_overlapping_pair`) from ``two`` (2, 2) px
-        (ordered along ``axis`` as the pair is), then refined; the fitted shapes kept where
-        they are no longer than discs (:meth:`_as_long_as_a_disc`). None where the fit is
-        not close, out of order, nearer together than 0.3 of their ``offset`` (2,) px when
-        last seen, or of other sizes than theirs."""
+        (ordered along ``axis`` as the pair is), then refined; the fitted shapes kept. None
+        where the fit is not close, out of order, nearer together than 0.3 of their
+        ``offset`` (2,) px when last seen, or of other sizes than theirs."""
         fitted, shapes, residual = fit_overlapping_pair(frame, two, self.shapes[pair],
                                                         weights=self.weights)
         sizes = np.pi * 4.0 * np.sqrt(np.abs(np.linalg.det(shapes)))
@@ -1097,8 +1080,7 @@ class _Tracker:
                 and np.all((sizes > 0.6 * self.ref_area[pair])
                            & (sizes < 1.6 * self.ref_area[pair]))):
             return None
-        if self._as_long_as_a_disc(shapes, pair):
-            self.shapes[pair] = shapes
+        self.shapes[pair] = shapes
         c, a, pk, _, _ = refine_centres(frame, fitted, shapes, weights=self.weights,
                                         iterations=3, reach=1.0)
         return c, a, pk
@@ -1470,22 +1452,6 @@ def _trusted_outlines(points: np.ndarray, centres: np.ndarray, axes: np.ndarray,
                   and axes[i, 1] >= OUTLINE_MINOR and axes[i, 0] <= 1.3 * usual[i]
                   and 0.3 < moved < 0.35 * axes[i, 0])
     return out
-
-
-@numba.njit(cache=True, nogil=True)
-def _learn_shapes(shapes: np.ndarray, long: np.ndarray, measured: np.ndarray,
-                  whole: np.ndarray) -> None:
-    """Move the ``whole`` (16,) stickers' shapes (16, 2, 2) px² halfway to their
-    ``measured`` second moments (16, 2, 2) px² (a sticker seen whole and apart shows its
-    shape; the lip turns it: it changes) and their usual semi-major axes ``long`` (16,) px
-    5 % towards the measured ones, in place."""
-    semi = ellipse_frames(measured)[1]
-    for i in range(len(whole)):
-        if whole[i]:
-            for a in range(2):
-                for b in range(2):
-                    shapes[i, a, b] = 0.5 * shapes[i, a, b] + 0.5 * measured[i, a, b]
-            long[i] = 0.95 * long[i] + 0.05 * semi[i]
 
 
 @numba.njit(cache=True, nogil=True)
@@ -2370,7 +2336,6 @@ def prepare_kernels() -> None:
         _cut_short(shapes, shapes, np.zeros(N_MARKERS), half)
         _pressed_together(ring, half, 1.0)
         _confidence(half, np.ones(N_MARKERS), np.ones(N_MARKERS))
-        _learn_shapes(shapes.copy(), np.ones(N_MARKERS), shapes, half)
         _usual_sizes(np.ones(N_MARKERS), np.ones(N_MARKERS), half, np.ones(N_MARKERS),
                      np.ones(N_MARKERS), np.ones(N_MARKERS))
         _merged_blob(ring, np.ones(N_MARKERS), half, ring, 0, 8, np.ones(N_MARKERS), 1.0, 1.0)

@@ -388,28 +388,6 @@ def test_a_marker_without_its_partner_is_one_whose_pair_partner_is_lost():
     assert np.flatnonzero(tr._without_its_partner(found)).tolist() == [4]
 
 
-def test_a_fitted_shape_longer_than_a_disc_is_not_a_stickers():
-    """A disc's image keeps its diameter across any tilt: a pair fit's ellipse longer than
-    LONGEST times the sticker's usual semi-major axis, or the stickers' median where that is
-    longer (a sticker whose shape was never measured whole), is not taken."""
-    from types import SimpleNamespace
-
-    long = np.full(16, 8.0)
-    long[0] = 6.0  # outer_0 seen short so far (turned from the camera)
-    long[4] = 12.0  # outer_4 large (nearer the camera)
-    tracker = SimpleNamespace(long=long)
-
-    def shapes(semi_major: float, semi_minor: float) -> np.ndarray:
-        one = np.diag([semi_major ** 2 / 4, semi_minor ** 2 / 4])  # uniform ellipse moments
-        return np.stack([one, st.circle_shapes(np.array([7.0]))[0]])
-
-    fits = tr._Tracker._as_long_as_a_disc
-    assert fits(tracker, shapes(0.95 * tr.LONGEST * 8.0, 5.0), [0, 8])
-    assert not fits(tracker, shapes(1.05 * tr.LONGEST * 8.0, 5.0), [0, 8])
-    assert fits(tracker, shapes(1.15 * tr.LONGEST * 8.0, 8.0), [4, 12])
-    assert not fits(tracker, shapes(1.05 * tr.LONGEST * 12.0, 8.0), [4, 12])
-
-
 def test_pressed_together_marks_only_found_inner_pairs_nearer_than_the_limit():
     """Only the two lips' inner markers of a column count, both found, nearer than the limit
     (their areas are then kept out of the usual ones)."""
