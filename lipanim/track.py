@@ -116,6 +116,13 @@ LOPSIDED = 0.25  # px: a sticker's lopsidedness (refine_centres) beyond which it
 # px off; the 56 sessions: 33 marker-frames dropped, 3 hidden, 17 visible 1-5 px off, 13
 # within 1 px, hidden reported 440 → 436; the fourth generator's 12: 71, 57 over 1 px off.
 LOPSIDED_AREA = 0.55
+# A disc's image keeps its diameter across any tilt: a pair fit's ellipse is kept no longer
+# (semi-major axis) than this × the sticker's usual one or the stickers' median, whichever
+# is larger (_disc_limits), ...
+LONGEST = 1.2
+# ... and a refit may move a centre this far (px) where the pair's shape is over LONG_SHAPE ×
+# that (it mends a stale, long shape), REFIT_MOVE otherwise (_Tracker._refit_overlapping)
+REFIT_MOVE, REFIT_MOVE_LONG, LONG_SHAPE = 3.0, 5.0, 1.1
 OUTLINE_KEPT = 14  # an outline is trusted on this many of its 24 edge points, at least,
 OUTLINE_RMS = 0.35  # px: lying this close to its ellipse (RMS), at most,
 OUTLINE_MINOR = 4.0  # px: on a sticker with a semi-minor axis this long, at least
@@ -481,6 +488,7 @@ class _Tracker:
         self.cfg = cfg
         self.shapes = start.shapes.copy()  # (16, 2, 2) px²: each sticker's image ellipse
         self.shapes[~found] = np.median(self.shapes[found], axis=0)
+        self.long = ellipse_frames(self.shapes)[1]  # (16,) px: each one's usual semi-major axis
         self.h, self.w = frame_shape[:2]
         self.pos = np.where(found[:, None], centres, np.nan)
         self.absent = ~found  # not seen since the labelled frame: its place a guess
@@ -658,9 +666,8 @@ class _Tracker:
         if clean is None:
             cut |= self._corner_unsure(est, ok, seen, blobs)
         new = np.where(ok[:, None], est, np.nan)
-        # a sticker seen whole and apart shows its shape (the lip turns it: it changes)
-        whole = ok & (shared <= 0) & (area >= 0.9 * self.ref_area)
-        self.shapes[whole] = 0.5 * self.shapes[whole] + 0.5 * shape[whole]
+        whole = ok & (shared <= 0) & (area >= 0.9 * self.ref_area)  # seen whole and apart
+        _learn_shapes(self.shapes, self.long, shape, whole)
         new = self._refit_overlapping(frame, new, ok, shared)
         outline = _to_outline(ok, lopsidedness)
         cut |= outline & (area < LOPSIDED_AREA * self.ref_area)  # its centre is not known
@@ -744,8 +751,12 @@ class _Tracker:
         lossless H.264). The lips' inner pairs too (:data:`_ACROSS_PAIRS`, touching as the
         mouth closes); pressed closer than 1.3 radii, their fitted centres are taken as well:
         one sticker is partly behind the other, and the refinement settles on what shows of
-        it (clean: 0.35 px RMS refined, 0.24 fitted). Returns ``points`` (16, 2) px, those
-        centres changed in place."""
+        it (clean: 0.35 px RMS refined, 0.24 fitted). The fitted shapes are kept as discs
+        (:func:`_disc_limits`); a fit that moves a centre over :data:`REFIT_MOVE` px is not
+        taken, unless it mends a shape over :data:`LONG_SHAPE` times the usual (then up to
+        :data:`REFIT_MOVE_LONG`: the hard sample played for a minute, its left outer corner
+        4 px off for 8 frames, the refits that would mend it moving it 3.6-4.3 px). Returns
+        ``points`` (16, 2) px, those centres changed in place."""
         both = (ok & (shared > 0)).tolist()
         for a, b in _LAYER_PAIRS + _ACROSS_PAIRS:
             if not (both[a] and both[b]):
@@ -758,10 +769,12 @@ class _Tracker:
                 frame, points[pair], self.shapes[pair], weights=self.weights)
             areas = np.pi * 4.0 * np.sqrt(np.abs(shapes[:, 0, 0] * shapes[:, 1, 1]
                                                  - shapes[:, 0, 1] * shapes[:, 1, 0]))
-            if (residual < 0.3 and np.all(np.linalg.norm(centres - points[pair], axis=1) < 3.0)
+            limits, long = _disc_limits(self.shapes, self.long, a, b)
+            reach = REFIT_MOVE_LONG if long else REFIT_MOVE
+            if (residual < 0.3 and np.all(np.linalg.norm(centres - points[pair], axis=1) < reach)
                     and np.all((areas > 0.6 * self.ref_area[pair])
                                & (areas < 1.6 * self.ref_area[pair]))):
-                self.shapes[pair] = shapes
+                self.shapes[pair] = _no_longer_than(shapes, limits)
                 if pressed:
                     points[pair] = centres
         return points
@@ -1068,9 +1081,10 @@ class _Tracker:
     def _fitted_pair(self, frame, two: np.ndarray, pair: list, axis: int, offset: np.ndarray):
         """Centres (2, 2) px, areas and peaks (2,) of the touching ``pair`` fitted to the
         outline of their merged blob (:func:`fit_overlapping_pair`) from ``two`` (2, 2) px
-        (ordered along ``axis`` as the pair is), then refined; the fitted shapes kept. None
-        where the fit is not close, out of order, nearer together than 0.3 of their
-        ``offset`` (2,) px when last seen, or of other sizes than theirs."""
+        (ordered along ``axis`` as the pair is), then refined; the fitted shapes kept, as
+        discs (:func:`_disc_limits`). None where the fit is not close, out of order,
+        nearer together than 0.3 of their ``offset`` (2,) px when last seen, or of other
+        sizes than theirs."""
         fitted, shapes, residual = fit_overlapping_pair(frame, two, self.shapes[pair],
                                                         weights=self.weights)
         sizes = np.pi * 4.0 * np.sqrt(np.abs(np.linalg.det(shapes)))
@@ -1080,7 +1094,8 @@ class _Tracker:
                 and np.all((sizes > 0.6 * self.ref_area[pair])
                            & (sizes < 1.6 * self.ref_area[pair]))):
             return None
-        self.shapes[pair] = shapes
+        self.shapes[pair] = _no_longer_than(shapes, _disc_limits(self.shapes, self.long,
+                                                                 *pair)[0])
         c, a, pk, _, _ = refine_centres(frame, fitted, shapes, weights=self.weights,
                                         iterations=3, reach=1.0)
         return c, a, pk
@@ -1451,6 +1466,60 @@ def _trusted_outlines(points: np.ndarray, centres: np.ndarray, axes: np.ndarray,
         out[i] = (kept[i] >= OUTLINE_KEPT and rms[i] < OUTLINE_RMS  # (NaN compares False)
                   and axes[i, 1] >= OUTLINE_MINOR and axes[i, 0] <= 1.3 * usual[i]
                   and 0.3 < moved < 0.35 * axes[i, 0])
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _learn_shapes(shapes: np.ndarray, long: np.ndarray, measured: np.ndarray,
+                  whole: np.ndarray) -> None:
+    """Move the ``whole`` (16,) stickers' shapes (16, 2, 2) px² halfway to their
+    ``measured`` second moments (16, 2, 2) px² (a sticker seen whole and apart shows its
+    shape; the lip turns it: it changes), and their usual semi-major axes ``long`` (16,) px
+    5 % of the way to the measured ones, in place."""
+    semi = ellipse_frames(measured)[1]
+    for i in range(len(whole)):
+        if whole[i]:
+            for a in range(2):
+                for b in range(2):
+                    shapes[i, a, b] = 0.5 * shapes[i, a, b] + 0.5 * measured[i, a, b]
+            long[i] = 0.95 * long[i] + 0.05 * semi[i]
+
+
+@numba.njit(cache=True, nogil=True)
+def _disc_limits(shapes: np.ndarray, long: np.ndarray, a: int, b: int) -> tuple:
+    """((2,) px, bool) for the stickers ``a`` and ``b``: the longest semi-major axes their
+    fitted ellipses are kept at, :data:`LONGEST` times the length of a disc's image (it
+    keeps its diameter across any tilt: a longer one is a smear or two stickers taken for
+    one), and whether either of their ``shapes`` (16, 2, 2) px² is now over
+    :data:`LONG_SHAPE` times that length. The length: the sticker's usual semi-major axis
+    (``long`` (16,) px), or the stickers' median where that is longer (one seen turned from
+    the camera so far, or never whole). Kept, a longer shape holds the refinement on the
+    other sticker's pixels: the hard sample played for a minute, a pair fit gave its left
+    outer corner a 12 px semi-major axis (8.8 before) and held it 5 px off for 6 frames."""
+    median = _median(long)
+    usual = np.array([max(long[a], median), max(long[b], median)])
+    semi = ellipse_frames(shapes[np.array([a, b])])[1]
+    return LONGEST * usual, bool(semi[0] > LONG_SHAPE * usual[0]
+                                 or semi[1] > LONG_SHAPE * usual[1])
+
+
+@numba.njit(cache=True, nogil=True)
+def _no_longer_than(shapes: np.ndarray, limits: np.ndarray) -> np.ndarray:
+    """(M, 2, 2) px²: the ellipses of second moments ``shapes`` (M, 2, 2) px² with each
+    semi-axis over its ``limits`` (M,) px cut to it, their axes' directions kept."""
+    out = shapes.copy()
+    for i in range(len(shapes)):
+        a, b, d = shapes[i, 0, 0], 0.5 * (shapes[i, 0, 1] + shapes[i, 1, 0]), shapes[i, 1, 1]
+        middle, spread = 0.5 * (a + d), math.sqrt(0.25 * (a - d) ** 2 + b * b)
+        top = 0.25 * limits[i] * limits[i]  # the largest second moment: (semi-axis / 2)²
+        if middle + spread <= top:
+            continue
+        angle = 0.5 * math.atan2(2.0 * b, a - d)  # of the major axis
+        co, si = math.cos(angle), math.sin(angle)
+        major, minor = top, min(middle - spread, top)
+        out[i, 0, 0] = major * co * co + minor * si * si
+        out[i, 1, 1] = major * si * si + minor * co * co
+        out[i, 0, 1] = out[i, 1, 0] = (major - minor) * si * co
     return out
 
 
@@ -2336,6 +2405,8 @@ def prepare_kernels() -> None:
         _cut_short(shapes, shapes, np.zeros(N_MARKERS), half)
         _pressed_together(ring, half, 1.0)
         _confidence(half, np.ones(N_MARKERS), np.ones(N_MARKERS))
+        _learn_shapes(shapes.copy(), np.ones(N_MARKERS), shapes, half)
+        _no_longer_than(shapes[:2], _disc_limits(shapes, np.ones(N_MARKERS), 0, 8)[0])
         _usual_sizes(np.ones(N_MARKERS), np.ones(N_MARKERS), half, np.ones(N_MARKERS),
                      np.ones(N_MARKERS), np.ones(N_MARKERS))
         _merged_blob(ring, np.ones(N_MARKERS), half, ring, 0, 8, np.ones(N_MARKERS), 1.0, 1.0)

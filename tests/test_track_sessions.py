@@ -131,16 +131,14 @@ def test_a_minute_of_video_keeps_every_identity(name):
     assert minute["detection_rate"] >= _result(name)["detection_rate"] - 0.01
 
 
-@pytest.mark.parametrize("name", ["clean", "noisy", pytest.param("hard", marks=pytest.mark.xfail(
-    strict=True, reason="known limit: a pair fit's long shape holds a corner 5 px off"))])
+@pytest.mark.parametrize("name", ["clean", "noisy", "hard"])
 def test_a_minute_of_video_is_as_accurate_as_its_first_ten_seconds(name):
-    # Not yet hard (0.382 px against 0.359): at its frame 191 a pair fit of the left
-    # corner's two stickers, both lost, gives the outer one's ellipse a 12 px semi-major
-    # axis (9 before). In the first pass the next refit mends it, moving the centre just
-    # under 3 px; in the second and third it would move it 3.4 px and is refused, and the
-    # refinement, counting the inner sticker's pixels for the long ellipse, holds the outer
-    # corner 5 px off for 6 frames (docs/tracking.md, session 22). Strict, so that mending
-    # it shows.
+    # hard was not (0.382 px against 0.359) until pair fits' ellipses were kept no longer
+    # than a disc's and a refit could move a centre further to mend a long one
+    # (_Tracker._usual_length, REFIT_MOVE_LONG): at its frame 191 a fit of the left corner's
+    # two stickers, both lost, gave the outer one a 12 px semi-major axis (9 before), and
+    # the refits that would have mended it were refused, so the refinement held the outer
+    # corner 5 px off for 6 frames in the second and third passes (docs/tracking.md)
     assert _a_minute(name)["rmse_px_all"] <= _result(name)["rmse_px_all"] + 0.02
 
 
