@@ -32,7 +32,7 @@ OUT = ROOT / "bench" / "out"
 CHANGES = ["none", "crf:30", "crf:36", "gain:0.5", "gain:1.4", "gamma:0.6", "gamma:1.6",
            "warm:0.2", "cool:0.2", "defocus:1", "defocus:2", "vignette:0.6", "scale:0.5",
            "scale:2", "shake:3", "shake:8", "twice:10", "drop:7", "drop:2", "pan:200", "pan:300",
-           "roll:20", "roll:30", "roll:-30", "roll:40", "paint:8+12", "paint:9+10",
+           "pan:350", "roll:20", "roll:30", "roll:-30", "roll:40", "paint:8+12", "paint:9+10",
            "paint:13+14", "paint:0", "paint:2", "paint:5"]
 DESCRIBED = {
     "crf": "H.264 again at crf {}", "gain": "gain {} (clipped)", "gamma": "gamma {}",
