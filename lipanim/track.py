@@ -663,7 +663,7 @@ class _Tracker:
                                                        ok)
             est, area, peak, ok = self._split_lost_pairs(frame, blobs, pred, est, area, peak,
                                                          ok)
-        if clean is None:
+        if clean is None and not ok.all():
             cut |= self._corner_unsure(est, ok, seen, blobs)
         new = np.where(ok[:, None], est, np.nan)
         whole = ok & (shared <= 0) & (area >= 0.9 * self.ref_area)  # seen whole and apart
