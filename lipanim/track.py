@@ -1081,10 +1081,11 @@ class _Tracker:
     def _fitted_pair(self, frame, two: np.ndarray, pair: list, axis: int, offset: np.ndarray):
         """Centres (2, 2) px, areas and peaks (2,) of the touching ``pair`` fitted to the
         outline of their merged blob (:func:`fit_overlapping_pair`) from ``two`` (2, 2) px
-        (ordered along ``axis`` as the pair is), then refined; the fitted shapes kept, as
-        discs (:func:`_disc_limits`). None where the fit is not close, out of order,
-        nearer together than 0.3 of their ``offset`` (2,) px when last seen, or of other
-        sizes than theirs."""
+        (ordered along ``axis`` as the pair is), then refined with the fitted shapes,
+        which are kept cut to a disc's length (:func:`_disc_limits`; refined with the cut
+        ones, noisy 0.314 → 0.306 px but the fourth generator's laugh a swap more). None
+        where the fit is not close, out of order, nearer together than 0.3 of their
+        ``offset`` (2,) px when last seen, or of other sizes than theirs."""
         fitted, shapes, residual = fit_overlapping_pair(frame, two, self.shapes[pair],
                                                         weights=self.weights)
         sizes = np.pi * 4.0 * np.sqrt(np.abs(np.linalg.det(shapes)))
