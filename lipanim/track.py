@@ -755,7 +755,7 @@ class _Tracker:
         (:func:`_disc_limits`); a fit that moves a centre over :data:`REFIT_MOVE` px is not
         taken, unless it mends a shape over :data:`LONG_SHAPE` times the usual (then up to
         :data:`REFIT_MOVE_LONG`: the hard sample played for a minute, its left outer corner
-        4 px off for 8 frames, the refits that would mend it moving it 3.6-4.3 px). Returns
+        4 px off for 8 frames, the refits that would mend it moving it 3.0-4.3 px). Returns
         ``points`` (16, 2) px, those centres changed in place."""
         both = (ok & (shared > 0)).tolist()
         for a, b in _LAYER_PAIRS + _ACROSS_PAIRS:
