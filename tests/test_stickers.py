@@ -10,6 +10,8 @@ from lipanim import stickers as st
 from lipanim import track as tr
 from lipanim.config import TrackConfig
 
+from .trackframes import ellipse_shape
+
 
 def test_colour_weights_are_the_hue_minus_its_grey():
     np.testing.assert_allclose(st.colour_weights("green"), [-1 / 3, 2 / 3, -1 / 3], atol=1e-7)
@@ -50,19 +52,13 @@ def _ellipses(centres, shapes, size=(60, 80), samples=8, colours=None, over=None
     return np.rint(image.reshape(h, samples, w, samples, 3).mean(axis=(1, 3))).astype(np.uint8)
 
 
-def _ellipse_shape(a, b, angle):
-    """Second moments (2, 2) px² of a uniform ellipse with semi-axes a, b px, turned by angle."""
-    r = np.array([[np.cos(angle), -np.sin(angle)], [np.sin(angle), np.cos(angle)]])
-    return r @ np.diag([a * a / 4, b * b / 4]) @ r.T
-
-
 @pytest.mark.parametrize("case", ["elongated", "touching unequal", "overlapping equal"])
 def test_refined_centres_of_ellipses_that_touch_or_overlap(case):
     """Stickers seen at a slant are ellipses; at the mouth corners and closed lips they touch
     or overlap. Known shapes give their centres to a few hundredths of a pixel."""
-    flat, round_ = _ellipse_shape(12, 4, 0.3), _ellipse_shape(7, 7, 0)
+    flat, round_ = ellipse_shape(12, 4, 0.3), ellipse_shape(7, 7, 0)
     centres, shapes = {
-        "elongated": ([[40.3, 30.6]], [_ellipse_shape(14, 4, 0.5)]),
+        "elongated": ([[40.3, 30.6]], [ellipse_shape(14, 4, 0.5)]),
         "touching unequal": ([[40.2, 20.4], [40.6, 31.7]], [round_, flat]),
         "overlapping equal": ([[30.3, 30.2], [44.1, 31.5]], [flat, flat]),
     }[case]
@@ -86,7 +82,7 @@ def test_a_brighter_sticker_in_front_does_not_pull_the_one_behind():
     they overlap, the one behind counts at most its own contrast (``caps``): 1.9 px off
     without, 0.05 px with."""
     centres = np.array([[30.3, 30.2], [39.6, 31.5]])
-    shapes = np.array([_ellipse_shape(12, 4, 0.2), _ellipse_shape(4, 9, 0.1)])
+    shapes = np.array([ellipse_shape(12, 4, 0.2), ellipse_shape(4, 9, 0.1)])
     weights = st.colour_weights("green")
     behind = _ellipses(centres[:1], shapes[:1])
     contrast = st.refine_centres(behind, centres[:1], shapes[:1], weights=weights)[2][0]
@@ -102,7 +98,7 @@ def test_a_brighter_sticker_in_front_does_not_pull_the_one_behind():
 def test_the_shapes_of_two_overlapping_stickers_are_fitted_from_their_outline():
     """A corner pair always overlaps: its shapes come from the union's outline, which then
     gives the centres to a fifth of a pixel where round shapes miss by two."""
-    truth = np.array([_ellipse_shape(13, 5, 0.6), _ellipse_shape(5, 9, 0.1)])
+    truth = np.array([ellipse_shape(13, 5, 0.6), ellipse_shape(5, 9, 0.1)])
     centres = np.array([[30.4, 30.7], [41.2, 33.1]])
     image = _ellipses(centres, truth)
     discs = st.circle_shapes(np.full(2, 8.0))
@@ -191,7 +187,7 @@ def test_the_pair_fits_normal_equations_are_those_of_the_dense_forward_differenc
     the forward differences of the union's coverage over every pixel and parameter (to
     rounding), and most pixels are left out."""
     centres = np.array([[30.4, 30.7], [41.2, 33.1]])
-    shapes = np.array([_ellipse_shape(13, 5, 0.6), _ellipse_shape(5, 9, 0.1)])
+    shapes = np.array([ellipse_shape(13, 5, 0.6), ellipse_shape(5, 9, 0.1)])
     theta = np.concatenate([st._ellipse_parameters(c, s) for c, s in zip(centres, shapes,
                                                                           strict=True)])
     py, px = (a.ravel().astype(float) for a in np.mgrid[10:55, 10:65])
@@ -234,7 +230,7 @@ def test_the_outline_of_a_sticker_that_does_not_show_whole_gives_its_centre(hidd
     """The centroid of what shows is off by ½ to 1½ px; the sticker shows lopsided, and the
     ellipse its edge fits is centred within 0.4 px of the whole sticker's, a third of the
     centroid's error or less (0.02-0.15 px but where the other lip cuts it: 0.34)."""
-    centre, shape = np.array([[40.3, 29.6]]), np.array([_ellipse_shape(9, 7, 0.4)])
+    centre, shape = np.array([[40.3, 29.6]]), np.array([ellipse_shape(9, 7, 0.4)])
     image = _ellipses(centre, shape, over=_HIDDEN[hidden])
     weights = st.colour_weights("green")
     # the tracker knows it by what shows of it: its moments
@@ -254,7 +250,7 @@ def test_the_outline_of_a_sticker_that_does_not_show_whole_gives_its_centre(hidd
 
 
 def test_a_whole_sticker_is_symmetric_and_its_outline_is_its_centroid():
-    centre, shape = np.array([[40.3, 29.6]]), np.array([_ellipse_shape(9, 5, 0.4)])
+    centre, shape = np.array([[40.3, 29.6]]), np.array([ellipse_shape(9, 5, 0.4)])
     image = _ellipses(centre, shape)
     weights = st.colour_weights("green")
     lopsided = np.zeros(1)
@@ -271,7 +267,7 @@ def test_a_whole_sticker_is_symmetric_and_its_outline_is_its_centroid():
 def test_no_outline_is_fitted_where_a_neighbours_sticker_touches():
     """The sticker in front hides the edge of the one behind: its outline would be a guess.
     Stickers apart are fitted."""
-    shapes = np.array([_ellipse_shape(9, 6, 0.0)] * 2)
+    shapes = np.array([ellipse_shape(9, 6, 0.0)] * 2)
     weights = st.colour_weights("green")
     for gap, fitted in ((11.5, False), (24.0, True)):
         centres = np.array([[40.0, 18.0], [41.0, 18.0 + gap]])

@@ -17,7 +17,7 @@ from lipanim.evaluate import evaluate
 from lipanim.markers import MARKER_NAMES
 from lipanim.video import mp4_writer
 
-from .trackframes import GREEN, SKIN, mouth_motion, render
+from .trackframes import GREEN, SKIN, ellipse_shape, mouth_motion, render
 
 T = 80
 
@@ -376,21 +376,14 @@ def test_the_tracker_lets_an_inner_pair_lie_pressed_only_when_it_closed_so():
     assert not tracker._plausible(est, ok, est, pulled)[[10, 14]].any()
 
 
-def _ellipse(semi_major: float, semi_minor: float, degrees: float) -> np.ndarray:
-    """(2, 2) px²: the second moments of a uniform ellipse of those semi-axes, its major
-    axis ``degrees`` from the image's x axis."""
-    turn = np.radians(degrees)
-    axes = np.array([[np.cos(turn), -np.sin(turn)], [np.sin(turn), np.cos(turn)]])
-    return axes @ np.diag([semi_major ** 2 / 4, semi_minor ** 2 / 4]) @ axes.T
-
-
 def test_an_ellipse_longer_than_its_limit_is_cut_to_it_along_its_own_axis():
-    shapes = np.stack([_ellipse(12.0, 7.0, 30.0), _ellipse(9.0, 7.0, 30.0),
-                       _ellipse(14.0, 13.0, -60.0)])
+    turn = np.radians(30.0)
+    shapes = np.stack([ellipse_shape(12.0, 7.0, turn), ellipse_shape(9.0, 7.0, turn),
+                       ellipse_shape(14.0, 13.0, np.radians(-60.0))])
     cut = tr._no_longer_than(shapes, np.array([10.0, 10.0, 10.0]))
-    np.testing.assert_allclose(cut[0], _ellipse(10.0, 7.0, 30.0), atol=1e-12)
+    np.testing.assert_allclose(cut[0], ellipse_shape(10.0, 7.0, turn), atol=1e-12)
     np.testing.assert_array_equal(cut[1], shapes[1])  # within its limit: untouched
-    np.testing.assert_allclose(cut[2], _ellipse(10.0, 10.0, 0.0), atol=1e-12)  # both axes
+    np.testing.assert_allclose(cut[2], ellipse_shape(10.0, 10.0, 0.0), atol=1e-12)  # both axes
     semi = st.ellipse_frames(cut)[1]
     np.testing.assert_allclose(semi, [10.0, 9.0, 10.0], atol=1e-9)
 
@@ -403,22 +396,22 @@ def test_a_discs_length_is_its_stickers_usual_one_or_the_median_where_that_is_lo
     long = np.full(16, 8.0)
     long[0] = 6.0  # outer_0 seen short so far
     long[4] = 12.0  # outer_4 large (nearer the camera)
-    shapes = np.stack([_ellipse(8.0, 7.0, 20.0)] * 16)
+    shapes = np.stack([ellipse_shape(8.0, 7.0, 0.35)] * 16)
     limits, flagged = tr._disc_limits(shapes, long, 0, 8)
     np.testing.assert_allclose(limits, tr.LONGEST * np.array([8.0, 8.0]))
     assert not flagged
     limits, _ = tr._disc_limits(shapes, long, 4, 12)
     np.testing.assert_allclose(limits, tr.LONGEST * np.array([12.0, 8.0]))
-    shapes[8] = _ellipse(1.02 * tr.LONG_SHAPE * 8.0, 7.0, 20.0)
+    shapes[8] = ellipse_shape(1.02 * tr.LONG_SHAPE * 8.0, 7.0, 0.35)
     assert tr._disc_limits(shapes, long, 0, 8)[1]
-    shapes[8] = _ellipse(0.98 * tr.LONG_SHAPE * 8.0, 7.0, 20.0)
+    shapes[8] = ellipse_shape(0.98 * tr.LONG_SHAPE * 8.0, 7.0, 0.35)
     assert not tr._disc_limits(shapes, long, 0, 8)[1]
 
 
 def test_shapes_are_learned_from_stickers_seen_whole_only():
-    shapes = np.stack([_ellipse(8.0, 8.0, 0.0)] * 16)
+    shapes = np.stack([ellipse_shape(8.0, 8.0, 0.0)] * 16)
     long = np.full(16, 8.0)
-    measured = np.stack([_ellipse(10.0, 6.0, 45.0)] * 16)
+    measured = np.stack([ellipse_shape(10.0, 6.0, np.pi / 4)] * 16)
     whole = np.zeros(16, dtype=bool)
     whole[[2, 9]] = True
     before = shapes.copy()

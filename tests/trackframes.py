@@ -76,3 +76,10 @@ def ping_pong(frames: int, length: int, start: int = 0) -> np.ndarray:
     """Frame indices start … n-1, n-2 … 0, 1 … n-1, … (``length`` of them)."""
     cycle = np.r_[np.arange(frames), np.arange(frames - 2, 0, -1)]
     return np.resize(np.roll(cycle, -start), length)
+
+
+def ellipse_shape(a: float, b: float, angle: float) -> np.ndarray:
+    """Second moments (2, 2) px² of a uniform ellipse with semi-axes a, b px, its a axis
+    ``angle`` rad from the image's x axis."""
+    r = np.array([[np.cos(angle), -np.sin(angle)], [np.sin(angle), np.cos(angle)]])
+    return r @ np.diag([a * a / 4, b * b / 4]) @ r.T
