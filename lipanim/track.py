@@ -1176,12 +1176,13 @@ def _aligned(pred: np.ndarray, seen: np.ndarray, centres: np.ndarray, spacing: f
     markers to blob centres, then a robust (Cauchy-weighted) least-squares affine fit of
     the matched predictions onto their blobs, three times. This absorbs what constant
     velocity misses (the jaw starting to open, the head shaking the helmet). Then, given the
-    mouth's shape model (``mean`` (32,) px and ``basis`` (32, k): :meth:`_Tracker._shape_model`;
-    empty: none yet), the model shifted and fitted to the blobs the markers match (optimal
-    assignment within half the marker spacing ``spacing`` px, robust ridge fit, twice) when
-    that fits the matched blobs better (median distance): the jaw and the inner lips move
-    apart from the rest, which the model learned from the full views holds and one affine
-    map does not. ``gate`` px: how far a tracked marker may move."""
+    mouth's shape model (``mean`` (32,) px and ``basis`` (32, k): :meth:`_Tracker._shape_model`),
+    the model shifted and fitted to the blobs the markers match (optimal assignment within
+    half the marker spacing ``spacing`` px, robust ridge fit, twice) when that fits the
+    matched blobs better (median distance): the jaw and the inner lips move apart from the
+    rest, which the model learned from the full views holds and one affine map does not.
+    With no model yet (``mean`` empty), each row of the lips shifted on its own instead
+    (:func:`_rows_shifted`). ``gate`` px: how far a tracked marker may move."""
     current = pred
     scale = max(0.25 * spacing, 1.0)
     for _ in range(3):
@@ -1200,7 +1201,7 @@ def _aligned(pred: np.ndarray, seen: np.ndarray, centres: np.ndarray, spacing: f
             for j in range(2):
                 current[n, j] = pred[n, 0] * linear[0, j] + pred[n, 1] * linear[1, j] + shift[j]
     if len(mean) == 0:
-        return current
+        return _rows_shifted(current, centres, 0.5 * spacing, scale)
     radius = 0.5 * spacing
     rows, cols, residual = _matches(current, centres, radius)
     if len(rows) < 8:
@@ -1214,6 +1215,48 @@ def _aligned(pred: np.ndarray, seen: np.ndarray, centres: np.ndarray, spacing: f
         if len(rows) < 8:
             return current
     return fitted if _median(residual) < before else current
+
+
+# each marker's part of the lips for :func:`_rows_shifted`: the upper outer row 0, upper inner
+# 1, lower inner 2, lower outer 3, the left corner pair 4, the right 5
+_LIP_PART = np.array([4, 0, 0, 0, 5, 3, 3, 3, 4, 1, 1, 1, 5, 2, 2, 2])
+
+
+@numba.njit(cache=True, nogil=True)
+def _rows_shifted(current: np.ndarray, centres: np.ndarray, radius: float,
+                  scale: float) -> np.ndarray:
+    """(16, 2) px: ``current`` (16, 2) px with each part of the lips (:data:`_LIP_PART`: the
+    four rows of three, the two corner pairs) moved by its own shift onto the blob
+    ``centres`` (N, 2) px its markers match (optimal assignment within ``radius`` px;
+    Cauchy-weighted mean of the offsets, ``scale`` px; a part with two matched at least),
+    twice, where that fits the matched blobs better (median distance). As the mouth opens
+    the inner rows part from the outer ones and the lower lip from the upper, which one
+    affine map cannot follow; without a shape model yet this stands in for it (on the 56
+    sessions detection 0.9103 → 0.9141 with the same swaps, session 24)."""
+    rows, cols, residual = _matches(current, centres, radius)
+    if len(rows) < 8:
+        return current
+    before = _median(residual)
+    shifted = current.copy()
+    for _ in range(2):
+        offset, weight = np.zeros((6, 2)), np.zeros(6)
+        count = np.zeros(6, dtype=np.int64)
+        for n in range(len(rows)):
+            part = _LIP_PART[rows[n]]
+            w = 1.0 / (1.0 + (residual[n] / scale) ** 2)
+            for j in range(2):
+                offset[part, j] += w * (centres[cols[n], j] - shifted[rows[n], j])
+            weight[part] += w
+            count[part] += 1
+        for m in range(N_MARKERS):
+            part = _LIP_PART[m]
+            if count[part] >= 2:
+                for j in range(2):
+                    shifted[m, j] += offset[part, j] / weight[part]
+        rows, cols, residual = _matches(shifted, centres, radius)
+        if len(rows) < 8:
+            return current
+    return shifted if _median(residual) < before else current
 
 
 @numba.njit(cache=True, nogil=True)

@@ -657,7 +657,8 @@ def test_the_alignments_affine_fit_and_gated_matching():
 def test_the_shape_model_follows_a_jaw_that_one_affine_map_cannot():
     """The mouth's shape model, learned from full views in which the jaw opens (lower outer
     lip down by s, lower inner lip by 1.6 s: no affine map of the mouth does that), is fitted
-    to the blobs: the aligned prediction lands on them where the affine one misses by px."""
+    to the blobs: the aligned prediction lands on them. Before there is a model, the affine
+    map and then each row's own shift land within 2.5 px (the affine map alone: 13 px)."""
     rest = mouth_motion(1, seed=2)[0]
     lower, inner_lower = [5, 6, 7, 13, 14, 15], [13, 14, 15]
     jaw = np.zeros((16, 2))
@@ -677,8 +678,29 @@ def test_the_shape_model_follows_a_jaw_that_one_affine_map_cannot():
     modelled = tracker._align(rest, everyone, blobs)
     assert np.abs(modelled - now).max() < 0.5
     tracker._model = None
-    tracker.history.clear()  # no model yet: the affine map alone
-    assert np.abs(tracker._align(rest, everyone, blobs) - now).max() > 2.0
+    tracker.history.clear()  # no model yet: each row shifted on its own after the affine map
+    assert np.abs(tracker._align(rest, everyone, blobs) - now).max() < 2.5  # 13 px before
+    linear, shift, _ = tr._weighted_affine(rest, now, np.ones(16))
+    assert np.abs(rest @ linear + shift - now).max() > 10.0  # the best affine map misses
+
+
+def test_each_row_of_the_lips_shifts_on_its_own_without_a_shape_model():
+    """Each part of the lips (four rows of three, two corner pairs) moves by the weighted
+    mean offset to the blobs its markers match: the upper inner row up 4 px, the lower rows
+    down 9 and 14 px and the left corner pair out 5 px land on their blobs. A part with one
+    marker matched keeps its place; with fewer than 8 matched nothing moves."""
+    rest = mouth_motion(1, seed=2)[0]  # the markers 31 px apart (median nearest)
+    now = rest.copy()
+    now[[9, 10, 11], 1] -= 4.0
+    now[[7, 6, 5], 1] += 9.0
+    now[[15, 14, 13], 1] += 14.0
+    now[[0, 8], 0] -= 5.0
+    np.testing.assert_allclose(tr._rows_shifted(rest, now, 15.5, 7.75), now, atol=1e-9)
+    shown = [m for m in range(16) if m not in (13, 14)]  # one of the lower inner row seen
+    shifted = tr._rows_shifted(rest, now[shown], 15.5, 7.75)
+    np.testing.assert_allclose(shifted[:13], now[:13], atol=1e-9)
+    np.testing.assert_allclose(shifted[[13, 14, 15]], rest[[13, 14, 15]], atol=1e-9)
+    np.testing.assert_array_equal(tr._rows_shifted(rest, now[:7], 15.5, 7.75), rest)
 
 
 def test_labels_follow_the_spec_order_whatever_the_detection_order(scene):
