@@ -1229,12 +1229,14 @@ def _rows_shifted(current: np.ndarray, centres: np.ndarray, radius: float,
     four rows of three, the two corner pairs) moved by its own shift onto the blob
     ``centres`` (N, 2) px its markers match (optimal assignment within ``radius`` px;
     Cauchy-weighted mean of the offsets, ``scale`` px; a part with two matched at least),
-    twice, where that fits the matched blobs better (median distance). As the mouth opens
-    the inner rows part from the outer ones and the lower lip from the upper, which one
-    affine map cannot follow; without a shape model yet this stands in for it (on the 56
-    sessions detection 0.9103 → 0.9141 with the same swaps, session 24)."""
+    twice, where that fits the matched blobs better (median distance) and 12 markers match
+    (the mouth in view: panned half out of it, the parts followed too few stickers, and
+    `make perturb`'s pans lost their identities). As the mouth opens the inner rows part
+    from the outer ones and the lower lip from the upper, which one affine map cannot
+    follow; without a shape model yet this stands in for it (session 24: on the 56
+    sessions detection 0.9103 → 0.9139, swaps 9 → 10; `make perturb`'s hard 21 → 9)."""
     rows, cols, residual = _matches(current, centres, radius)
-    if len(rows) < 8:
+    if len(rows) < 12:
         return current
     before = _median(residual)
     shifted = current.copy()
@@ -1254,7 +1256,7 @@ def _rows_shifted(current: np.ndarray, centres: np.ndarray, radius: float,
                 for j in range(2):
                     shifted[m, j] += offset[part, j] / weight[part]
         rows, cols, residual = _matches(shifted, centres, radius)
-        if len(rows) < 8:
+        if len(rows) < 12:
             return current
     return shifted if _median(residual) < before else current
 

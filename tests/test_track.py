@@ -688,7 +688,7 @@ def test_each_row_of_the_lips_shifts_on_its_own_without_a_shape_model():
     """Each part of the lips (four rows of three, two corner pairs) moves by the weighted
     mean offset to the blobs its markers match: the upper inner row up 4 px, the lower rows
     down 9 and 14 px and the left corner pair out 5 px land on their blobs. A part with one
-    marker matched keeps its place; with fewer than 8 matched nothing moves."""
+    marker matched keeps its place; with fewer than 12 matched nothing moves."""
     rest = mouth_motion(1, seed=2)[0]  # the markers 31 px apart (median nearest)
     now = rest.copy()
     now[[9, 10, 11], 1] -= 4.0
@@ -700,7 +700,7 @@ def test_each_row_of_the_lips_shifts_on_its_own_without_a_shape_model():
     shifted = tr._rows_shifted(rest, now[shown], 15.5, 7.75)
     np.testing.assert_allclose(shifted[:13], now[:13], atol=1e-9)
     np.testing.assert_allclose(shifted[[13, 14, 15]], rest[[13, 14, 15]], atol=1e-9)
-    np.testing.assert_array_equal(tr._rows_shifted(rest, now[:7], 15.5, 7.75), rest)
+    np.testing.assert_array_equal(tr._rows_shifted(rest, now[:11], 15.5, 7.75), rest)
 
 
 def test_labels_follow_the_spec_order_whatever_the_detection_order(scene):
