@@ -1217,11 +1217,6 @@ def _aligned(pred: np.ndarray, seen: np.ndarray, centres: np.ndarray, spacing: f
     return fitted if _median(residual) < before else current
 
 
-# each marker's part of the lips for :func:`_rows_shifted`: the upper outer row 0, upper inner
-# 1, lower inner 2, lower outer 3, the left corner pair 4, the right 5
-_LIP_PART = np.array([4, 0, 0, 0, 5, 3, 3, 3, 4, 1, 1, 1, 5, 2, 2, 2])
-
-
 @numba.njit(cache=True, nogil=True)
 def _rows_shifted(current: np.ndarray, centres: np.ndarray, radius: float,
                   scale: float) -> np.ndarray:
@@ -1436,6 +1431,9 @@ for _a, _b in _ACROSS_PAIRS:
     _MAY_PRESS[_a, _b] = _MAY_PRESS[_b, _a] = True
 _COLUMNS = [(1, 9, 15, 7), (2, 10, 14, 6), (3, 11, 13, 5)]  # top to bottom
 _ROWS = np.array(_COLUMNS).T.ravel()  # the 12 markers in them
+_LIP_PART = np.zeros(N_MARKERS, dtype=np.int64)  # each marker's part for _rows_shifted:
+_LIP_PART[_ROWS] = np.repeat(np.arange(4), 3)  # the rows 0-3, top to bottom,
+_LIP_PART[[0, 8]], _LIP_PART[[4, 12]] = 4, 5  # and the two corner pairs
 _UPPER_LAYERS = [(1, 9), (2, 10), (3, 11)]  # each column's outer and inner upper-lip marker
 _LOWER_LAYERS = [(7, 15), (6, 14), (5, 13)]
 _UPPER = np.array([1, 2, 3, 9, 10, 11])
