@@ -164,6 +164,23 @@ def test_a_camera_rolled_about_its_axis_tracks_as_an_upright_one(degrees):
     assert result["detection_rate"] > 0.9
 
 
+def test_a_camera_at_15_fps_keeps_every_identity():
+    # every other frame of clean (a webcam in dim light): the lips move twice as far a frame,
+    # the jaw opening before the mouth's shape model has formed (0.120 px, 88 % found,
+    # session 24; the rows aligned by one affine map alone: 0.144 px, 87.6 %)
+    folder = SESSIONS / "clean"
+    if not (folder / "video.mp4").exists():
+        pytest.skip(f"no sample session {folder}")
+    truth = load_truth(folder / "truth.json")
+    frames = list(video.read_frames(folder / "video.mp4"))[::2]
+    points, _ = tr.track(frames)
+    result = evaluate(points, truth.points2d[::2], truth.visible[::2])
+    assert result["identity_swaps"] == 0
+    assert result["false_detections"] == 0
+    assert result["rmse_px_all"] < 0.15
+    assert result["detection_rate"] > 0.85
+
+
 @pytest.mark.parametrize("kind", ["opencv-mp4v", "vp9"])
 def test_video_from_other_encoders_tracks_as_well(kind, tmp_path):
     # the clean session's first 150 frames encoded again: by OpenCV's own VideoWriter (MPEG-4
